@@ -9,6 +9,9 @@ With a signing key (:mod:`sitl_mock.signing`) every frame sent is signed, and in
 that are unsigned or badly signed are dropped and counted (``unsigned_dropped``,
 ``bad_signature``) unless their message id is on the flavor's accept list
 (``unsigned_accepted``).
+
+A UDP vehicle answers one peer: the first address that sends it a valid frame, moved only by a
+valid frame from another address (see :class:`UdpLink`).
 """
 
 from __future__ import annotations
@@ -73,6 +76,7 @@ class LinkStats(dict):
         "send_errors",
         "handler_errors",
         "clients",
+        "peer_changes",
     )
 
     def __init__(self) -> None:
@@ -257,8 +261,27 @@ class VehicleLink:
         raise NotImplementedError
 
     # ------------------------------------------------------------------ incoming
-    def receive(self, data: bytes, parser: mavlink.MAVLink, datagram: bool) -> None:
-        """Feed bytes from a ground station; one UDP datagram, or a chunk of a TCP stream."""
+    def receive(self, data: bytes, parser: mavlink.MAVLink, datagram: bool) -> bool:
+        """Feed bytes from a ground station; one UDP datagram, or a chunk of a TCP stream.
+
+        Returns whether a valid frame was among them (see :meth:`authentic`)."""
+        msgs, valid = self._decode(data, parser, datagram)
+        self._deliver(msgs)
+        return valid
+
+    def authentic(self, m: Any) -> bool:
+        """A whole frame of a known message with a good CRC, and signed with a good signature
+        when this link signs (an unsigned frame let through by the accept list is not)."""
+        if m.get_msgId() == mavlink.MAVLINK_MSG_ID_BAD_DATA or isinstance(
+            m, mavlink.MAVLink_unknown
+        ):
+            return False  # unknown ids are returned by pymavlink before any CRC check
+        return self.signing is None or bool(m.get_signed())
+
+    def _decode(
+        self, data: bytes, parser: mavlink.MAVLink, datagram: bool
+    ) -> tuple[list[Any], bool]:
+        """Parse and classify: the messages for this vehicle, and whether a frame was valid."""
         st = self.stats
         st["rx_bytes"] += len(data)
         try:
@@ -271,10 +294,17 @@ class VehicleLink:
             # A datagram holds whole frames: what is left is a truncated one.
             st.inc("truncated")
             reset_parser(parser)
+        valid = False
+        accepted = []
         for m in msgs:
-            if not self._accept(m):
-                continue
-            st["rx_msgs"] += 1
+            valid = valid or self.authentic(m)
+            if self._accept(m):
+                accepted.append(m)
+        return accepted, valid
+
+    def _deliver(self, msgs: list[Any]) -> None:
+        for m in msgs:
+            self.stats["rx_msgs"] += 1
             self._incoming(m)
 
     def _accept(self, m: Any) -> bool:
@@ -351,7 +381,18 @@ class _UdpProtocol(asyncio.DatagramProtocol):
 
 
 class UdpLink(VehicleLink):
-    """PX4-SITL-like UDP: sends to ``remote`` from its own socket, answers whoever talks back."""
+    """PX4-SITL-like UDP: sends from its own socket to ``remote``, its one peer.
+
+    ``remote`` starts as the configured ``host:remote_port`` (14540+i), where the vehicle talks
+    before any ground station does.  The first address that sends a valid frame becomes the
+    peer (``peer``, None until then); the peer moves to another address only when a valid frame
+    comes from there.  Valid: parsed whole, known message id, good CRC and, when signing, signed
+    with a good signature (see :meth:`VehicleLink.authentic`; a foreign target system is still
+    valid).  Garbage, truncated frames, bad CRCs, unknown ids, unsigned or badly signed frames
+    never move it, and nothing moves it while the link is silent (outage or reboot).  Counted:
+    ``clients`` (distinct addresses that have been the peer) and ``peer_changes`` (times the
+    peer moved from one ground address to another).
+    """
 
     kind = "udp"
 
@@ -376,6 +417,7 @@ class UdpLink(VehicleLink):
         self.remote: tuple[str, int] = (host, remote_port)
         self._transport: asyncio.DatagramTransport | None = None
         self._parser = self.make_parser()
+        self.peer: tuple[str, int] | None = None
         self._peers: set[tuple[str, int]] = set()
 
     async def start(self) -> None:
@@ -402,13 +444,22 @@ class UdpLink(VehicleLink):
         return f"udpin:{self.host}:{self.remote_port}"
 
     def datagram(self, data: bytes, addr: tuple[str, int]) -> None:
-        """One datagram from a ground station."""
-        if addr != self.remote:
-            self.remote = addr
-            if addr not in self._peers:
-                self._peers.add(addr)
-                self.stats["clients"] = len(self._peers)
-        self.receive(data, self._parser, datagram=True)
+        """One datagram from a ground station (or anyone): a valid frame makes addr the peer,
+        before its messages are handled, so that the replies go there."""
+        msgs, valid = self._decode(data, self._parser, datagram=True)
+        if valid and addr != self.peer and not self.silent(self.clock.now()):
+            self._set_peer(addr)
+        self._deliver(msgs)
+
+    def _set_peer(self, addr: tuple[str, int]) -> None:
+        if self.peer is not None:
+            self.stats.inc("peer_changes")
+            log.info("sysid %d: UDP peer %s:%d -> %s:%d", self.sysid, *self.peer, *addr)
+        self.peer = addr
+        self.remote = addr
+        if addr not in self._peers:
+            self._peers.add(addr)
+            self.stats["clients"] = len(self._peers)
 
     def _write(self, data: bytes) -> None:
         t = self._transport
