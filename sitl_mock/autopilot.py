@@ -1,140 +1,92 @@
-"""The vehicle brain of the mock: protocol handling, flight modes and physics of one vehicle.
+"""The vehicle brain of the mock: the MAVLink protocol core of one vehicle.
 
 Pure logic, no sockets and no asyncio: the fleet feeds parsed messages to :meth:`Autopilot.handle`,
 advances time with :meth:`Autopilot.step` at a fixed step and sends what
 :meth:`Autopilot.telemetry` returns.  ``now`` is sim seconds since the mock started.
+
+What both autopilots do the same way lives here (message dispatch, parameters, message
+intervals, PING / TIMESYNC, the flight programs).  What differs (mode rules, arming rules,
+setpoint semantics, start-up, failsafes, timings) lives in one behaviour class per flavor,
+:mod:`sitl_mock.behaviour.px4` and :mod:`sitl_mock.behaviour.ardupilot`; the vehicle's motion
+comes from :mod:`sitl_mock.model` (the fitted model of the flavor by default).
 
 State attributes for tests and faults (read them, do not assign them):
 
 ``armed`` (bool), ``mode`` (str: PX4 "AUTO.LOITER", "AUTO.TAKEOFF", "AUTO.LAND", "AUTO.RTL",
 "AUTO.MISSION", "OFFBOARD", "POSCTL", "ALTCTL", ...; ArduPilot "STABILIZE", "GUIDED", "LOITER",
 "RTL", "LAND", "BRAKE", "ALT_HOLD", "POSHOLD"), ``landed`` (bool, on the ground), ``position``
-and ``velocity`` (local NED tuples about the spawn point), ``params`` (dict name -> value,
-ints for integer parameters), ``failsafe`` (bool, PX4 offboard-loss failsafe active),
+and ``velocity`` (local NED tuples about the vehicle's origin, as the vehicle estimates them),
+``params`` (dict name -> value, ints for integer parameters), ``failsafe`` (bool),
 ``estimate_ready`` (bool), ``boot_time`` (sim s), ``home`` (lat, lon, alt AMSL),
 ``local_origin`` (lat, lon, alt of the spawn point), ``battery_remaining`` (percent),
-``physics`` (the :class:`~sitl_mock.physics.Quadrotor`), ``streams`` (the
+``physics`` (the vehicle model), ``behaviour``, ``streams`` (the
 :class:`~sitl_mock.telemetry.Streams`), ``stats`` (counters), ``config``.
 """
 
 from __future__ import annotations
 
 import math
-from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from sitl_mock import modes, telemetry
-from sitl_mock.geo import MapProjection
+from sitl_mock import telemetry
+from sitl_mock.behaviour import make_behaviour
+from sitl_mock.behaviour.base import as_int, finite, statustext
+from sitl_mock.geo import MapProjection, projection
+from sitl_mock.model import make_model
 from sitl_mock.params import ParamTable
-from sitl_mock.physics import NAN, Gains, Limits, Quadrotor, Target
+from sitl_mock.physics import NAN, Target
+from sitl_mock.programs import Program, RtlPhase
 
 M = mavlink
 
-FORCE_MAGIC = 21196  # COMPONENT_ARM_DISARM param2: force arm / disarm (PX4 and ArduPilot)
-ARDUPILOT_FORCE_ARM = 2989  # ArduPilot's own force-arm value
-#: PX4 declares offboard lost this long after COM_OF_LOSS_T has elapsed (commander /
-#: failsafe update latency; PX4 v1.16 SITL switched ~1.6 s after the last setpoint at 1.0 s).
-OFFBOARD_LOSS_LATENCY = 0.5
-#: arming / switching into OFFBOARD needs more than this many setpoints in the last second
-OFFBOARD_MIN_SETPOINTS_PER_S = 2
-ARDUPILOT_TAKEOFF_CLIMB = 1.8  # m/s, climb rate seen on ArduCopter SITL after spool-up
-ARDUPILOT_LAND_DISARM_DELAY = 1.0  # s of land detection before LAND disarms
 HOLD_STOPPED_SPEED = 0.1  # m/s: braking ends and the position is held below this speed
+RTL_REACHED = 0.3  # m and m/s: an RTL phase ends this close to its target
 MAX_SUBSTEP = 0.005  # s, physics sub-step when step() is called with a larger dt
 FLAVORS = ("px4", "ardupilot")
 
-_SEV_INFO = M.MAV_SEVERITY_INFO
-_SEV_WARN = M.MAV_SEVERITY_WARNING
-_SEV_CRIT = M.MAV_SEVERITY_CRITICAL
-
-PX4_CAPABILITIES = (
-    M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-    | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-    | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
-    | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-    | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
+STATS_KEYS = (
+    "rx",
+    "ignored_other_system",
+    "ignored_other_component",
+    "unknown_messages",
+    "commands",
+    "unsupported_commands",
+    "setpoints",
+    "setpoints_rejected",
+    "setpoints_ignored",
+    "param_sets",
+    "param_unknown",
+    "errors",
+    "reboots",
 )
-ARDUPILOT_CAPABILITIES = (
-    M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-    | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-    | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-    | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
-    | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-    | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
-)
-PX4_SW_VERSION = (1 << 24) | (16 << 16) | (0 << 8) | 255  # v1.16.0 release
-ARDUPILOT_SW_VERSION = (4 << 24) | (7 << 16) | (0 << 8) | 0  # 4.7.0-dev
-
-# COM_OBL_RC_ACT value -> PX4 mode ("" = disarm: terminate / disarm actions)
-_PX4_OFFBOARD_LOSS_ACTIONS = {
-    0: "POSCTL",
-    1: "ALTCTL",
-    2: "STABILIZED",
-    3: "AUTO.RTL",
-    4: "AUTO.LAND",
-    5: "AUTO.LOITER",
-    6: "",
-    7: "",
-}
-_PX4_PROGRAMS = {
-    "AUTO.TAKEOFF": "takeoff",
-    "AUTO.LAND": "land",
-    "AUTO.RTL": "rtl",
-    "OFFBOARD": "setpoint",
-}
-_ARDUPILOT_PROGRAMS = {"GUIDED": "setpoint", "LAND": "land", "RTL": "rtl"}
-_ARDUPILOT_NEEDS_POSITION = frozenset({"GUIDED", "LOITER", "RTL", "LAND", "POSHOLD", "BRAKE"})
-_ARDUPILOT_NOT_ARMABLE = frozenset({"RTL", "LAND", "BRAKE"})
-
-_TM_POS = (
-    M.POSITION_TARGET_TYPEMASK_X_IGNORE,
-    M.POSITION_TARGET_TYPEMASK_Y_IGNORE,
-    M.POSITION_TARGET_TYPEMASK_Z_IGNORE,
-)
-_TM_VEL = (
-    M.POSITION_TARGET_TYPEMASK_VX_IGNORE,
-    M.POSITION_TARGET_TYPEMASK_VY_IGNORE,
-    M.POSITION_TARGET_TYPEMASK_VZ_IGNORE,
-)
-_TM_ACC = (
-    M.POSITION_TARGET_TYPEMASK_AX_IGNORE,
-    M.POSITION_TARGET_TYPEMASK_AY_IGNORE,
-    M.POSITION_TARGET_TYPEMASK_AZ_IGNORE,
-)
-_TM_FORCE = M.POSITION_TARGET_TYPEMASK_FORCE_SET
-_TM_YAW = M.POSITION_TARGET_TYPEMASK_YAW_IGNORE
-_TM_YAW_RATE = M.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
-_NAN3 = (NAN, NAN, NAN)
-
-
-def _finite(x: float) -> bool:
-    return isinstance(x, (int, float)) and math.isfinite(x)
-
-
-def _as_int(x: float) -> int | None:
-    return int(round(x)) if _finite(x) else None
 
 
 @dataclass
 class VehicleConfig:
-    """Static configuration of one mock vehicle."""
+    """Static configuration of one mock vehicle.
+
+    The start-up times (ArduPilot) are sim seconds after boot; None takes the recorded
+    ArduCopter 4.7 timeline (EKF origin 19.5 s, LOCAL_POSITION_NED 41 s, arming 42 s), scaled
+    to ``estimate_delay`` when only that is given.
+    """
 
     index: int  # vehicle i: MAVLink system id i + 1, component 1
     flavor: str = "px4"  # "px4" | "ardupilot"
     spawn_ned: tuple[float, float] = (0.0, 0.0)  # (north, east) of the spawn point, m
     origin: tuple[float, float, float] = (47.397742, 8.545594, 488.0)  # fleet origin
-    estimate_delay: float = 0.5  # ArduPilot: sim s until the position estimate exists
-    spool_up: float = 0.5  # ArduPilot: s of spool-up after NAV_TAKEOFF before climbing
+    model: str | None = None  # "ideal" | "px4" | "ardupilot"; None: the flavor's fitted model
+    estimate_delay: float | None = None  # ArduPilot: position estimate (LOCAL_POSITION_NED)
+    origin_delay: float | None = None  # ArduPilot: EKF origin set
+    arm_delay: float | None = None  # ArduPilot: arming checks pass
+    spool_up: float | None = None  # ArduPilot: NAV_TAKEOFF to the start of the climb, s
+    clock_rate: float = 1.0  # vehicle boot-clock seconds per sim second
+    wind: object | None = None  # a sitl_mock.model wind spec (None: still air)
+    noise: object | None = None  # a sitl_mock.model estimate-noise spec (None: exact estimate)
     seed: int = 0
     refuse_arm: bool = False  # fault: every arm request is DENIED with a STATUSTEXT
     boot_time: float = 0.0  # sim time of boot (time_boot_ms counts from it)
-
-
-def statustext(severity: int, text: str) -> mavlink.MAVLink_statustext_message:
-    """A STATUSTEXT (text cut to the 50 bytes of the field)."""
-    return mavlink.MAVLink_statustext_message(severity, text.encode("ascii", "replace")[:50], 0, 0)
 
 
 class Autopilot:
@@ -143,39 +95,27 @@ class Autopilot:
     def __init__(self, config: VehicleConfig) -> None:
         if config.flavor not in FLAVORS:
             raise ValueError(f"unknown flavor {config.flavor!r} (px4 | ardupilot)")
+        if not (finite(config.clock_rate) and config.clock_rate > 0):
+            raise ValueError(f"clock rate must be > 0, got {config.clock_rate!r}")
         self.config = config
         self.flavor = config.flavor
-        self.px4 = config.flavor == "px4"
         self.system_id = config.index + 1
         self.component_id = 1
         self._params = ParamTable(self.flavor, self.system_id)
         self.params = self._params.values
-        self.stats: dict[str, int] = {
-            "rx": 0,
-            "ignored_other_system": 0,
-            "ignored_other_component": 0,
-            "unknown_messages": 0,
-            "commands": 0,
-            "unsupported_commands": 0,
-            "setpoints": 0,
-            "setpoints_rejected": 0,
-            "setpoints_ignored": 0,
-            "param_sets": 0,
-            "param_unknown": 0,
-            "errors": 0,
-            "reboots": 0,
-        }
+        self.stats: dict[str, int] = dict.fromkeys(STATS_KEYS, 0)
         origin = config.origin
         self._fleet_proj = MapProjection(origin[0], origin[1])
         self.spawn = (float(config.spawn_ned[0]), float(config.spawn_ned[1]))
         lat, lon = self._fleet_proj.reproject(*self.spawn)
         self.local_origin = (lat, lon, float(origin[2]))
-        self._local_proj = MapProjection(lat, lon)
-        self.physics = Quadrotor(seed=config.seed)
-        self.streams = telemetry.Streams(
-            telemetry.PX4_DEFAULT_RATES if self.px4 else telemetry.ARDUPILOT_DEFAULT_RATES
+        self.local_proj = projection(self.flavor, lat, lon)
+        self.model_kind = config.model or self.flavor
+        self.physics = make_model(
+            self.model_kind, self.params, seed=config.seed, wind=config.wind, noise=config.noise
         )
-        self._apply_params()
+        self.behaviour = make_behaviour(self)
+        self.streams = telemetry.Streams(self.behaviour.default_rates)
         self._boot(config.boot_time)
 
     # -- boot ------------------------------------------------------------------------------
@@ -184,36 +124,30 @@ class Autopilot:
         self._now = float(now)
         self.armed = False
         self.failsafe = False
-        self.mode = modes.PX4_BOOT_MODE if self.px4 else modes.ARDUPILOT_BOOT_MODE
+        self.mode = self.behaviour.boot_mode
         self.physics.reset()
         self.streams.reset(now)
         self._next_heartbeat = float(now)
         self.home = self.local_origin
         self.home_local = (0.0, 0.0, 0.0)
         self.battery_remaining = 100.0
-        self._sp: Target | None = None  # latest accepted setpoint (local frame)
-        self._sp_time: float | None = None
-        self._sp_vel_or_acc = False  # ArduPilot GUID_TIMEOUT applies
-        self._sp_timed_out = False
-        self._sp_times: deque[float] = deque()
-        self._sp_seen = False  # any offboard setpoint since boot (PX4 base_mode STABILIZE)
-        self._armed_time = 0.0
-        self._has_flown = False
-        self._landed_since: float | None = None
-        self._was_on_ground = True
-        self._prog = "hold"
+        self.setpoint: Target | None = None  # latest accepted setpoint (local frame)
+        self.setpoint_time: float | None = None
+        self.armed_time = 0.0
+        self.has_flown = False
+        self.program = Program.HOLD
+        self.rtl_phase = RtlPhase.CLIMB
         self._hold: Target | None = None  # anchored hold target, None while braking
         self._brake = Target(velocity=(0.0, 0.0, 0.0))
-        self._prog_target: Target | None = None
-        self._takeoff_down = 0.0
-        self._rtl_phase = ""
+        self.program_target: Target | None = None
+        self.takeoff_down = 0.0
         self._rtl_down = 0.0
-        self._ap_takeoff_t0: float | None = None
         self._last_target: Target | None = None
         self._att_cache: tuple[float, float, float, float, float, float] = (0.0,) * 6
         self._att_time = -math.inf
         self._att_prev: tuple[float, float, float, float] | None = None
-        self._enter_program()
+        self.behaviour.boot(now)
+        self.enter_program()
 
     def reboot(self, now: float) -> None:
         """Come back disarmed on the ground at the spawn point in the boot mode."""
@@ -222,56 +156,58 @@ class Autopilot:
 
     # -- public state ----------------------------------------------------------------------
     @property
+    def now(self) -> float:
+        """Sim time of the latest message or step."""
+        return self._now
+
+    @property
     def landed(self) -> bool:
         """True while the vehicle sits on the ground."""
         return self.physics.on_ground
 
     @property
     def position(self) -> tuple[float, float, float]:
-        """Local NED position (about the spawn point)."""
-        p = self.physics.pos
-        return p[0], p[1], p[2]
+        """Local NED position as the vehicle estimates it (about its origin)."""
+        s = self.physics.estimate()
+        return s[0], s[1], s[2]
 
     @property
     def velocity(self) -> tuple[float, float, float]:
-        """Local NED velocity."""
-        v = self.physics.vel
-        return v[0], v[1], v[2]
+        """Local NED velocity as the vehicle estimates it."""
+        s = self.physics.estimate()
+        return s[3], s[4], s[5]
 
     @property
     def estimate_ready(self) -> bool:
-        """Position estimate available (PX4: always; ArduPilot: estimate_delay after boot)."""
-        return self.px4 or (self._now - self.boot_time) >= self.config.estimate_delay
+        """The position estimate exists (LOCAL_POSITION_NED and friends can be sent)."""
+        return self.behaviour.estimate_ready(self._now)
+
+    def boot_seconds(self, now: float) -> float:
+        """Seconds on the vehicle's boot clock (``time_boot_ms`` / 1000) at sim time ``now``."""
+        return max(0.0, now - self.boot_time) * self.config.clock_rate
+
+    def geodetic(self) -> tuple[float, float, float]:
+        """(lat, lon, alt AMSL) the vehicle reports: its estimated local position converted
+        the flavor's way (its own projection about its origin)."""
+        p = self.position
+        lat, lon = self.local_proj.reproject(p[0], p[1])
+        return lat, lon, self.local_origin[2] - p[2]
 
     def truth(self) -> tuple[float, float, float, float, float, float]:
         """True (north, east, down, vn, ve, vd) in the fleet frame (about the fleet origin)."""
         p = self.physics.pos
         v = self.physics.vel
-        return p[0] + self.spawn[0], p[1] + self.spawn[1], p[2], v[0], v[1], v[2]
-
-    def geodetic(self) -> tuple[float, float, float]:
-        """True (lat, lon, alt AMSL) of the vehicle."""
-        p = self.physics.pos
-        lat, lon = self._fleet_proj.reproject(p[0] + self.spawn[0], p[1] + self.spawn[1])
-        return lat, lon, self.local_origin[2] - p[2]
+        lat, lon = self.local_proj.reproject(p[0], p[1])
+        n, e = self._fleet_proj.project(lat, lon)
+        return n, e, p[2], v[0], v[1], v[2]
 
     def armable(self) -> bool:
         """Whether an arm request would pass the checks now (PREARM_CHECK health)."""
-        if self.px4:
-            return self.mode != "OFFBOARD" or self._stream_ok(self._now)
-        return self.estimate_ready and self.mode not in _ARDUPILOT_NOT_ARMABLE
+        return self.behaviour.armable(self._now)
 
     def landed_state(self) -> int:
         """MAV_LANDED_STATE for EXTENDED_SYS_STATE."""
-        if self.physics.on_ground:
-            if self.armed and self._prog == "ap_takeoff":
-                return M.MAV_LANDED_STATE_TAKEOFF
-            return M.MAV_LANDED_STATE_ON_GROUND
-        if self._prog in ("takeoff", "ap_takeoff"):
-            return M.MAV_LANDED_STATE_TAKEOFF
-        if self._prog == "land" or (self._prog == "rtl" and self._rtl_phase == "land"):
-            return M.MAV_LANDED_STATE_LANDING
-        return M.MAV_LANDED_STATE_IN_AIR
+        return self.behaviour.landed_state()
 
     def current_target(self) -> Target:
         """The setpoint the controller tracked in the last step."""
@@ -307,49 +243,6 @@ class Autopilot:
         """Charge drawn from a 5000 mAh pack, mAh."""
         return 5000.0 * (100.0 - self.battery_remaining) / 100.0
 
-    # -- parameters --------------------------------------------------------------------------
-    def _apply_params(self) -> None:
-        p = self.params
-        if self.px4:
-            self.physics.limits = Limits(
-                vel_xy=p["MPC_XY_VEL_MAX"],
-                vel_up=p["MPC_Z_VEL_MAX_UP"],
-                vel_down=p["MPC_Z_VEL_MAX_DN"],
-                acc_xy=p["MPC_ACC_HOR_MAX"],
-                acc_up=p["MPC_ACC_UP_MAX"],
-                acc_down=p["MPC_ACC_DOWN_MAX"],
-                yaw_rate=math.radians(p["MPC_YAWRAUTO_MAX"]),
-            )
-            self.physics.gains = Gains(
-                pos_xy=p["MPC_XY_P"],
-                vel_xy=p["MPC_XY_VEL_P_ACC"],
-                pos_z=p["MPC_Z_P"],
-                vel_z=p["MPC_Z_VEL_P_ACC"],
-            )
-        else:
-            self.physics.limits = Limits(
-                vel_xy=p["WPNAV_SPEED"] / 100.0,
-                vel_up=p["WPNAV_SPEED_UP"] / 100.0,
-                vel_down=p["WPNAV_SPEED_DN"] / 100.0,
-                acc_xy=p["WPNAV_ACCEL"] / 100.0,
-                acc_up=p["WPNAV_ACCEL_Z"] / 100.0,
-                acc_down=p["WPNAV_ACCEL_Z"] / 100.0,
-                yaw_rate=math.radians(90.0),
-            )
-            self.physics.gains = Gains(
-                pos_xy=p["PSC_POSXY_P"],
-                vel_xy=p["PSC_VELXY_P"],
-                pos_z=p["PSC_POSZ_P"],
-                vel_z=p["PSC_VELZ_P"],
-            )
-
-    def _auto_speeds(self) -> tuple[float, float, float]:
-        """(horizontal, up, down) speeds of the auto modes, m/s."""
-        p = self.params
-        if self.px4:
-            return p["MPC_XY_CRUISE"], p["MPC_Z_V_AUTO_UP"], p["MPC_Z_V_AUTO_DN"]
-        return p["WPNAV_SPEED"] / 100.0, p["WPNAV_SPEED_UP"] / 100.0, p["WPNAV_SPEED_DN"] / 100.0
-
     # -- messages in -------------------------------------------------------------------------
     def handle(self, msg: mavlink.MAVLink_message, now: float) -> list[mavlink.MAVLink_message]:
         """Process one parsed message; returns the replies to send now."""
@@ -370,7 +263,11 @@ class Autopilot:
             self.stats["ignored_other_system"] += 1
             return []
         comp = getattr(msg, "target_component", None)
-        if comp is not None and comp not in (0, self.component_id):
+        if (
+            comp is not None
+            and comp not in (0, self.component_id)
+            and self.behaviour.checks_target_component
+        ):
             self.stats["ignored_other_component"] += 1
             return []
         handler = self._HANDLERS.get(mtype)
@@ -393,11 +290,12 @@ class Autopilot:
 
     def _on_timesync(self, msg: mavlink.MAVLink_message, now: float) -> list:
         if msg.tc1 != 0:
-            return []  # a reply to a request we never make
-        tc1 = int((now - self.boot_time) * 1e9)
+            return []  # a reply to a request of ours
+        tc1 = int(self.boot_seconds(now) * 1e9)
         return [mavlink.MAVLink_timesync_message(tc1, msg.ts1)]
 
-    def _ack(self, msg: mavlink.MAVLink_message, command: int, result: int) -> M.MAVLink_message:
+    def ack(self, msg: mavlink.MAVLink_message, command: int, result: int) -> M.MAVLink_message:
+        """COMMAND_ACK of ``command`` to the sender of ``msg``."""
         return mavlink.MAVLink_command_ack_message(
             command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
         )
@@ -429,20 +327,21 @@ class Autopilot:
         self.stats["commands"] += 1
         out: list[mavlink.MAVLink_message] = []
         extra: list[mavlink.MAVLink_message] = []
+        b = self.behaviour
         if command == M.MAV_CMD_COMPONENT_ARM_DISARM:
             result = self._cmd_arm(p, now, out)
         elif command == M.MAV_CMD_DO_SET_MODE:
             result = self._cmd_set_mode(p[0], p[1], p[2], now, out)
         elif command == M.MAV_CMD_NAV_TAKEOFF:
-            result = self._cmd_takeoff(p[6], frame, now, out)
+            result = b.takeoff(p[6], frame, now, out)
         elif command == M.MAV_CMD_NAV_LAND:
-            result = self._switch("AUTO.LAND" if self.px4 else "LAND", now, out)
+            result = b.switch(b.land_mode, now, out)
         elif command == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            result = self._switch("AUTO.RTL" if self.px4 else "RTL", now, out)
+            result = b.switch(b.rtl_mode, now, out)
         elif command == M.MAV_CMD_SET_MESSAGE_INTERVAL:
             result = self._cmd_set_interval(p[0], p[1], now)
         elif command == M.MAV_CMD_GET_MESSAGE_INTERVAL:
-            msg_id = _as_int(p[0])
+            msg_id = as_int(p[0])
             if msg_id is None:
                 result = M.MAV_RESULT_DENIED
             else:
@@ -451,230 +350,84 @@ class Autopilot:
         elif command == M.MAV_CMD_REQUEST_MESSAGE:
             result = self._cmd_request_message(p, now, extra)
         elif command == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            if _finite(p[0]) and p[0] >= 0.5:
-                result = M.MAV_RESULT_ACCEPTED
+            result = M.MAV_RESULT_ACCEPTED
+            if finite(p[0]) and p[0] >= 0.5:
                 extra.append(self.autopilot_version())
-            else:
-                result = M.MAV_RESULT_ACCEPTED
         elif command == M.MAV_CMD_DO_REPOSITION:
-            result = self._cmd_reposition(p, frame, now, out)
+            result = b.reposition(p, frame, now, out)
         else:
-            self.stats["unsupported_commands"] += 1
-            result = M.MAV_RESULT_UNSUPPORTED
-        return [self._ack(msg, command, result), *extra, *out]
+            other = b.other_command(command, p, now)
+            if other is None:
+                self.stats["unsupported_commands"] += 1
+                other = M.MAV_RESULT_UNSUPPORTED
+            result = other
+        acks = [self.ack(msg, command, result)]
+        if command == M.MAV_CMD_DO_SET_MODE:
+            acks *= b.mode_ack_count
+        return [*acks, *extra, *out]
 
     def _on_set_mode(self, msg: mavlink.MAVLink_message, now: float) -> list:
         out: list[mavlink.MAVLink_message] = []
-        if not msg.base_mode & modes.CUSTOM:
+        if not msg.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             result = M.MAV_RESULT_DENIED
-        elif self.px4:
-            name = modes.px4_mode_from_custom_mode(msg.custom_mode)
-            result = M.MAV_RESULT_DENIED if name is None else self._switch(name, now, out)
         else:
-            result = self._ardupilot_mode_number(msg.custom_mode, now, out)
-        # PX4 acknowledges SET_MODE as DO_SET_MODE, ArduPilot with the message id
-        command = M.MAV_CMD_DO_SET_MODE if self.px4 else M.MAVLINK_MSG_ID_SET_MODE
-        return [self._ack(msg, command, result), *out]
+            result = self.behaviour.set_mode_word(msg.custom_mode, now, out)
+        return [self.ack(msg, self.behaviour.set_mode_ack_id, result), *out]
 
     # -- commands ---------------------------------------------------------------------------
     def _cmd_arm(self, p: tuple[float, ...], now: float, out: list) -> int:
-        arm = _finite(p[0]) and p[0] >= 0.5
-        force = _finite(p[1]) and (
-            int(p[1]) == FORCE_MAGIC or (not self.px4 and arm and int(p[1]) == ARDUPILOT_FORCE_ARM)
-        )
+        arm = finite(p[0]) and p[0] >= 0.5
+        force = finite(p[1]) and self.behaviour.is_force(int(p[1]), arm)
         if arm:
-            return self._arm(force, now, out)
-        return self._disarm(force, now, out)
-
-    def _arm(self, force: bool, now: float, out: list) -> int:
-        if self.config.refuse_arm:
-            out.append(statustext(_SEV_CRIT, "Arming denied: vehicle refuses to arm"))
-            return M.MAV_RESULT_DENIED
-        if self.armed:
-            return M.MAV_RESULT_ACCEPTED
-        if self.px4:
-            if not force and self.mode == "OFFBOARD" and not self._stream_ok(now):
-                out.append(statustext(_SEV_CRIT, "Arming denied: no offboard signal"))
-                return M.MAV_RESULT_TEMPORARILY_REJECTED
-        else:
-            if not self.estimate_ready:
-                out.append(statustext(_SEV_CRIT, "PreArm: Need Position Estimate"))
-                return M.MAV_RESULT_FAILED
-            if not force and self.mode in _ARDUPILOT_NOT_ARMABLE:
-                out.append(statustext(_SEV_CRIT, "Arm: Mode not armable"))
-                return M.MAV_RESULT_FAILED
-        self.armed = True
-        self._armed_time = now
-        self._has_flown = not self.physics.on_ground
-        self._landed_since = None
-        self._was_on_ground = self.physics.on_ground
-        self.home = self.geodetic()
-        self.home_local = self.position
-        self._enter_program()  # programs start from the armed state
-        out.append(
-            statustext(_SEV_INFO, "Armed by external command" if self.px4 else "Arming motors")
-        )
-        return M.MAV_RESULT_ACCEPTED
-
-    def _disarm(self, force: bool, now: float, out: list) -> int:
+            if self.config.refuse_arm:
+                text = "Arming denied: vehicle refuses to arm"
+                out.append(statustext(M.MAV_SEVERITY_CRITICAL, text))
+                return M.MAV_RESULT_DENIED
+            if self.armed:
+                return M.MAV_RESULT_ACCEPTED
+            return self.behaviour.arm(force, now, out)
         if not self.armed:
             return M.MAV_RESULT_ACCEPTED
-        if not force and not self.physics.on_ground:
-            out.append(statustext(_SEV_CRIT, "Disarming denied: not landed"))
-            return M.MAV_RESULT_TEMPORARILY_REJECTED if self.px4 else M.MAV_RESULT_FAILED
-        self._do_disarm("Disarmed by external command" if self.px4 else "Disarming motors", out)
-        return M.MAV_RESULT_ACCEPTED
+        return self.behaviour.disarm(force, now, out)
 
-    def _do_disarm(self, text: str, out: list) -> None:
+    def do_arm(self, now: float, text: str, out: list) -> None:
+        """Arm now: home is set here and the mode's program starts from the armed state."""
+        self.armed = True
+        self.armed_time = now
+        self.has_flown = not self.physics.on_ground
+        self.home = self.geodetic()
+        self.home_local = self.position
+        self.enter_program()
+        out.append(statustext(M.MAV_SEVERITY_INFO, text))
+
+    def do_disarm(self, text: str, out: list) -> None:
+        """Disarm now (motors stop; a vehicle in the air falls)."""
         self.armed = False
         self.failsafe = False
-        self._landed_since = None
-        self._ap_takeoff_t0 = None
-        if self._prog == "ap_takeoff":
-            self._prog = "setpoint"
-        out.append(statustext(_SEV_INFO, text))
+        self.behaviour.on_disarm()
+        if self.program is Program.GUIDED_TAKEOFF:
+            self.program = Program.SETPOINT
+        out.append(statustext(M.MAV_SEVERITY_INFO, text))
 
     def _cmd_set_mode(self, base: float, custom: float, sub: float, now: float, out: list) -> int:
-        base_i = _as_int(base)
-        if base_i is None or not base_i & modes.CUSTOM:
+        base_i = as_int(base)
+        if base_i is None or not base_i & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             return M.MAV_RESULT_DENIED
-        main = _as_int(custom)
+        main = as_int(custom)
         if main is None:
             return M.MAV_RESULT_DENIED
-        if self.px4:
-            name = modes.px4_mode_from_custom(main, _as_int(sub) or 0)
-            if name is None:
-                return M.MAV_RESULT_DENIED
-            return self._switch(name, now, out)
-        return self._ardupilot_mode_number(main, now, out)
+        return self.behaviour.set_mode_numbers(main, as_int(sub) or 0, now, out)
 
-    def _ardupilot_mode_number(self, number: int, now: float, out: list) -> int:
-        name = modes.ARDUPILOT_MODES.get(number)
-        if name is None:
-            out.append(statustext(_SEV_WARN, f"Mode change failed: unknown mode {number}"))
-            return M.MAV_RESULT_FAILED
-        return self._switch(name, now, out)
-
-    def _switch(self, name: str, now: float, out: list) -> int:
-        """Commanded mode change, with each flavor's acceptance rules."""
-        if self.px4:
-            if name in modes.PX4_MANUAL_ONLY:
-                out.append(statustext(_SEV_CRIT, f"Switching to {name} is currently not possible"))
-                return M.MAV_RESULT_TEMPORARILY_REJECTED
-            if name == self.mode:
-                return M.MAV_RESULT_ACCEPTED
-            if name == "OFFBOARD" and self.armed and not self._stream_ok(now):
-                # PX4 v1.16 acknowledges, but the mode is not entered (no offboard signal)
-                return M.MAV_RESULT_ACCEPTED
-            if name == "AUTO.TAKEOFF":
-                self._takeoff_down = self._px4_takeoff_down(NAN, None, out)
-        else:
-            if name == self.mode:
-                return M.MAV_RESULT_ACCEPTED
-            if self.armed and name in _ARDUPILOT_NEEDS_POSITION and not self.estimate_ready:
-                out.append(statustext(_SEV_WARN, f"Mode change failed: {name} requires position"))
-                return M.MAV_RESULT_FAILED
-        self._set_mode(name, out)
-        return M.MAV_RESULT_ACCEPTED
-
-    def _set_mode(self, name: str, out: list, failsafe: bool = False) -> None:
+    def set_mode(self, name: str, failsafe: bool = False) -> None:
+        """Enter a mode now and start its program."""
         self.mode = name
         self.failsafe = failsafe
-        self._ap_takeoff_t0 = None
-        if not self.px4 and name == "GUIDED":
-            self._sp = None  # ArduPilot GUIDED starts by holding where it is
-        self._enter_program()
-        out.append(statustext(_SEV_INFO, f"Mode: {name}"))
-
-    def _px4_takeoff_down(self, alt: float, frame: int | None, out: list) -> float:
-        """Local down of PX4's takeoff target: the requested altitude, at least
-        MIS_TAKEOFF_ALT above the current altitude."""
-        d_now = self.physics.pos[2]
-        min_down = d_now - self.params["MIS_TAKEOFF_ALT"]
-        if _finite(alt):
-            relative = frame in (
-                M.MAV_FRAME_GLOBAL_RELATIVE_ALT,
-                M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-            )
-            amsl = self.home[2] + alt if relative else alt
-            down = self.local_origin[2] - amsl
-            if down <= min_down:
-                return down
-            out.append(
-                statustext(
-                    _SEV_CRIT,
-                    f"Using minimum takeoff altitude: {self.params['MIS_TAKEOFF_ALT']:.2f} m",
-                )
-            )
-        else:
-            out.append(
-                statustext(
-                    _SEV_INFO,
-                    f"Using minimum takeoff altitude: {self.params['MIS_TAKEOFF_ALT']:.2f} m",
-                )
-            )
-        return min_down
-
-    def _cmd_takeoff(self, alt: float, frame: int | None, now: float, out: list) -> int:
-        if self.px4:
-            self._takeoff_down = self._px4_takeoff_down(alt, frame, out)
-            if self.mode == "AUTO.TAKEOFF":
-                self._enter_program()
-                return M.MAV_RESULT_ACCEPTED
-            self._set_mode("AUTO.TAKEOFF", out)
-            return M.MAV_RESULT_ACCEPTED
-        # ArduPilot: GUIDED, armed, on the ground, altitude > 0 (relative, metres)
-        if (
-            self.mode != "GUIDED"
-            or not self.armed
-            or not self.physics.on_ground
-            or not _finite(alt)
-            or alt <= 0.0
-        ):
-            return M.MAV_RESULT_FAILED
-        self._takeoff_down = self.physics.pos[2] - alt
-        self._ap_takeoff_t0 = now
-        self._prog = "ap_takeoff"
-        p = self.physics.pos
-        self._prog_target = Target(position=(p[0], p[1], 0.0))  # spool-up: stay down
-        self._landed_since = None
-        return M.MAV_RESULT_ACCEPTED
-
-    def _cmd_reposition(
-        self, p: tuple[float, ...], frame: int | None, now: float, out: list
-    ) -> int:
-        """DO_REPOSITION (PX4): go to lat/lon/alt and hold there (AUTO.LOITER)."""
-        if not self.px4:
-            self.stats["unsupported_commands"] += 1
-            return M.MAV_RESULT_UNSUPPORTED
-        if not self.armed or self.physics.on_ground:
-            return M.MAV_RESULT_TEMPORARILY_REJECTED
-        lat, lon, alt = p[4], p[5], p[6]
-        if frame is not None:
-            lat = lat / 1e7 if _finite(lat) else NAN
-            lon = lon / 1e7 if _finite(lon) else NAN
-        cur = self.physics.pos
-        if _finite(lat) and _finite(lon) and not (lat == 0 and lon == 0):
-            n, e = self._local_proj.project(lat, lon)
-        else:
-            n, e = cur[0], cur[1]
-        if _finite(alt):
-            relative = frame in (
-                M.MAV_FRAME_GLOBAL_RELATIVE_ALT,
-                M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-            )
-            d = self.local_origin[2] - (self.home[2] + alt if relative else alt)
-        else:
-            d = cur[2]
-        if self.mode != "AUTO.LOITER":
-            self._set_mode("AUTO.LOITER", out)
-        xy, up, down = self._auto_speeds()
-        self._hold = Target(position=(n, e, d), speed_xy=xy, speed_up=up, speed_down=down)
-        return M.MAV_RESULT_ACCEPTED
+        self.behaviour.on_mode(name)
+        self.enter_program()
 
     def _cmd_set_interval(self, msg_id_f: float, interval_f: float, now: float) -> int:
-        msg_id = _as_int(msg_id_f)
-        interval = _as_int(interval_f)
+        msg_id = as_int(msg_id_f)
+        interval = as_int(interval_f)
         if msg_id is None or interval is None:
             return M.MAV_RESULT_DENIED
         if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
@@ -699,45 +452,30 @@ class Autopilot:
         return mavlink.MAVLink_message_interval_message(msg_id & 0xFFFF, us)
 
     def _cmd_request_message(self, p: tuple[float, ...], now: float, extra: list) -> int:
-        msg_id = _as_int(p[0])
+        msg_id = as_int(p[0])
         if msg_id is None:
             return M.MAV_RESULT_DENIED
-        if msg_id in (M.MAVLINK_MSG_ID_AUTOPILOT_VERSION,):
+        if msg_id == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             extra.append(self.autopilot_version())
             return M.MAV_RESULT_ACCEPTED
         if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
             extra.append(self.heartbeat())
             return M.MAV_RESULT_ACCEPTED
         if msg_id == M.MAVLINK_MSG_ID_MESSAGE_INTERVAL:
-            req = _as_int(p[1])
+            req = as_int(p[1])
             if req is None:
                 return M.MAV_RESULT_DENIED
             extra.append(self._message_interval(req))
             return M.MAV_RESULT_ACCEPTED
-        if msg_id == M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE or msg_id in telemetry.BUILDERS:
-            if not self.estimate_ready and msg_id in telemetry.ESTIMATE_GATED:
-                return M.MAV_RESULT_ACCEPTED  # ArduPilot: accepted, sent once it exists
-            extra.append(telemetry.BUILDERS[msg_id](self, now))
+        if msg_id in telemetry.BUILDERS:
+            message = self.telemetry_message(msg_id, now)
+            if message is not None:  # else accepted, sent once it exists (ArduPilot)
+                extra.append(message)
             return M.MAV_RESULT_ACCEPTED
-        return M.MAV_RESULT_DENIED if self.px4 else M.MAV_RESULT_FAILED
+        return self.behaviour.request_unknown_result
 
     def _on_request_data_stream(self, msg: mavlink.MAVLink_message, now: float) -> list:
-        if self.px4:
-            self.stats["unknown_messages"] += 1  # PX4 does not implement it
-            return []
-        sid = msg.req_stream_id
-        if sid == M.MAV_DATA_STREAM_ALL:
-            groups = list(telemetry.ARDUPILOT_STREAM_GROUPS.values())
-        else:
-            groups = [telemetry.ARDUPILOT_STREAM_GROUPS.get(sid, ())]
-        rate = msg.req_message_rate
-        for group in groups:
-            for msg_id in group:
-                if msg.start_stop and rate > 0:
-                    self.streams.set_interval(msg_id, 1.0 / rate, now)
-                else:
-                    self.streams.set_interval(msg_id, 0.0, now)
-        return []
+        return self.behaviour.request_data_stream(msg, now)
 
     def _on_mission_request_list(self, msg: mavlink.MAVLink_message, now: float) -> list:
         return [
@@ -750,7 +488,8 @@ class Autopilot:
     def _on_param_request_list(self, msg: mavlink.MAVLink_message, now: float) -> list:
         return [self._params.message(name) for name in self._params.names]
 
-    def _param_name(self, raw: str | bytes) -> str:
+    @staticmethod
+    def _param_name(raw: str | bytes) -> str:
         if isinstance(raw, bytes):
             raw = raw.decode("ascii", "replace")
         return raw.split("\x00", 1)[0]
@@ -778,359 +517,140 @@ class Autopilot:
         except (ValueError, OverflowError):
             return [self._params.message(name)]
         self.stats["param_sets"] += 1
-        self._apply_params()
+        self.physics.apply_params(self.params)  # gains and limits are read live
         return [self._params.message(name)]
 
     # -- setpoints ---------------------------------------------------------------------------
     def _on_set_position_target_local_ned(self, msg: mavlink.MAVLink_message, now: float) -> list:
-        frame = msg.coordinate_frame
-        mask = msg.type_mask
-        raw_p = (msg.x, msg.y, msg.z)
-        raw_v = (msg.vx, msg.vy, msg.vz)
-        raw_a = (msg.afx, msg.afy, msg.afz)
-        if self.px4:
-            if frame == M.MAV_FRAME_LOCAL_NED:
-                pos = tuple(NAN if mask & b else raw_p[i] for i, b in enumerate(_TM_POS))
-                vel = tuple(NAN if mask & b else raw_v[i] for i, b in enumerate(_TM_VEL))
-                acc = tuple(NAN if mask & b else raw_a[i] for i, b in enumerate(_TM_ACC))
-            elif frame == M.MAV_FRAME_BODY_NED:
-                pos = _NAN3
-                vel = self._body_group(raw_v, mask, _TM_VEL)
-                acc = self._body_group(raw_a, mask, _TM_ACC)
-            else:
-                return self._reject_setpoint(
-                    f"SET_POSITION_TARGET_LOCAL_NED frame {frame} unsupported"
-                )
-            return self._px4_setpoint(pos, vel, acc, mask, msg.yaw, msg.yaw_rate, now)
-        # ArduPilot: whole groups, offsets and body frames relative to the vehicle
-        if frame not in (
-            M.MAV_FRAME_LOCAL_NED,
-            M.MAV_FRAME_LOCAL_OFFSET_NED,
-            M.MAV_FRAME_BODY_NED,
-            M.MAV_FRAME_BODY_OFFSET_NED,
-        ):
-            return self._reject_setpoint(f"SET_POSITION_TARGET frame {frame} not supported")
-        use_p = not any(mask & b for b in _TM_POS)
-        use_v = not any(mask & b for b in _TM_VEL)
-        use_a = not any(mask & b for b in _TM_ACC)
-        body = frame in (M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED)
-        pos = self._rotate(raw_p) if body else raw_p
-        if frame != M.MAV_FRAME_LOCAL_NED:
-            cur = self.physics.pos
-            pos = (pos[0] + cur[0], pos[1] + cur[1], pos[2] + cur[2])
-        vel = self._rotate(raw_v) if body else raw_v
-        acc = self._rotate(raw_a) if body else raw_a
-        return self._ardupilot_setpoint(
-            pos if use_p else _NAN3,
-            vel if use_v else _NAN3,
-            acc if use_a else _NAN3,
-            mask,
-            msg.yaw,
-            msg.yaw_rate,
-            now,
-        )
+        return self.behaviour.setpoint_local_ned(msg, now)
 
     def _on_set_position_target_global_int(self, msg: mavlink.MAVLink_message, now: float) -> list:
         frame = msg.coordinate_frame
-        mask = msg.type_mask
         if frame in (M.MAV_FRAME_GLOBAL_INT, M.MAV_FRAME_GLOBAL):
             down = self.local_origin[2] - msg.alt
         elif frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT):
             down = self.local_origin[2] - (self.home[2] + msg.alt)
         else:
-            return self._reject_setpoint(
+            return self.reject_setpoint(
                 f"SET_POSITION_TARGET_GLOBAL_INT invalid coordinate frame {frame}"
             )
-        n, e = self._local_proj.project(msg.lat_int / 1e7, msg.lon_int / 1e7)
-        pos_ignored = any(mask & b for b in _TM_POS)
-        pos = _NAN3 if pos_ignored else (n, e, down)
-        raw_v = (msg.vx, msg.vy, msg.vz)
-        raw_a = (msg.afx, msg.afy, msg.afz)
-        if self.px4:
-            vel = tuple(NAN if mask & b else raw_v[i] for i, b in enumerate(_TM_VEL))
-            acc = tuple(NAN if mask & b else raw_a[i] for i, b in enumerate(_TM_ACC))
-            return self._px4_setpoint(pos, vel, acc, mask, msg.yaw, msg.yaw_rate, now)
-        use_v = not any(mask & b for b in _TM_VEL)
-        use_a = not any(mask & b for b in _TM_ACC)
-        return self._ardupilot_setpoint(
-            pos, raw_v if use_v else _NAN3, raw_a if use_a else _NAN3, mask,
-            msg.yaw, msg.yaw_rate, now,
-        )  # fmt: skip
+        n, e = self.local_proj.project(msg.lat_int / 1e7, msg.lon_int / 1e7)
+        return self.behaviour.setpoint_global(msg, (n, e, down), now)
 
-    def _rotate(self, v: tuple[float, float, float]) -> tuple[float, float, float]:
+    def reject_setpoint(self, text: str) -> list:
+        """Count a refused setpoint and say why."""
+        self.stats["setpoints_rejected"] += 1
+        return [statustext(M.MAV_SEVERITY_CRITICAL, text)]
+
+    def accept_setpoint(self, target: Target, now: float) -> None:
+        """The new setpoint target (NaN = not set)."""
+        self.stats["setpoints"] += 1
+        self.setpoint = target
+        self.setpoint_time = now
+
+    def rotate(self, v: tuple[float, float, float]) -> tuple[float, float, float]:
+        """A body-frame (forward, right, down) vector in local NED, by the current yaw."""
         c = math.cos(self.physics.yaw)
         s = math.sin(self.physics.yaw)
         return c * v[0] - s * v[1], s * v[0] + c * v[1], v[2]
 
-    def _body_group(
-        self, raw: tuple[float, float, float], mask: int, bits: tuple[int, int, int]
-    ) -> tuple[float, float, float]:
-        """PX4 BODY_NED: a group is used unless all its bits are set; ignored axes are 0."""
-        if all(mask & b for b in bits):
-            return _NAN3
-        body = tuple(0.0 if mask & b else raw[i] for i, b in enumerate(bits))
-        return self._rotate(body)
-
-    def _reject_setpoint(self, text: str) -> list:
-        self.stats["setpoints_rejected"] += 1
-        return [statustext(_SEV_CRIT, text)]
-
-    def _px4_setpoint(self, pos, vel, acc, mask, yaw, yaw_rate, now) -> list:
-        values = [x for x in (*pos, *vel, *acc) if x == x]
-        if any(not math.isfinite(x) for x in values):
-            return self._reject_setpoint("SET_POSITION_TARGET_LOCAL_NED invalid")
-        has_acc = any(x == x for x in acc)
-        if has_acc and mask & _TM_FORCE:
-            return self._reject_setpoint("SET_POSITION_TARGET_LOCAL_NED force not supported")
-        if not values:
-            return self._reject_setpoint("SET_POSITION_TARGET_LOCAL_NED invalid")
-        self._accept_setpoint(pos, vel, acc, mask, yaw, yaw_rate, now)
-        return []
-
-    def _ardupilot_setpoint(self, pos, vel, acc, mask, yaw, yaw_rate, now) -> list:
-        if self.mode != "GUIDED":
-            self.stats["setpoints_ignored"] += 1
-            return []
-        if any(not math.isfinite(x) for x in (*pos, *vel, *acc) if x == x):
-            self.stats["setpoints_rejected"] += 1
-            return []
-        use_p = pos[0] == pos[0]
-        use_v = vel[0] == vel[0]
-        use_a = acc[0] == acc[0]
-        if not (use_v or (use_a and not use_p) or (use_p and not use_a)):
-            # invalid combination (nothing, or position + acceleration without velocity):
-            # ArduPilot stops and holds where it is
-            self._sp = None
-            self._sp_time = now
-            self._enter_program()
-            self.stats["setpoints_rejected"] += 1
-            return []
-        if use_p and not use_v:
-            acc = _NAN3  # position only
-        self._accept_setpoint(pos, vel, acc, mask, yaw, yaw_rate, now)
-        return []
-
-    def _accept_setpoint(self, pos, vel, acc, mask: int, yaw, yaw_rate, now: float) -> None:
-        """The new target (NaN = not set), yaw and yaw rate as the type_mask says."""
-        self.stats["setpoints"] += 1
-        self._sp = Target(
-            position=pos,
-            velocity=vel,
-            acceleration=acc,
-            yaw=NAN if mask & _TM_YAW or not _finite(yaw) else yaw,
-            yaw_rate=NAN if mask & _TM_YAW_RATE or not _finite(yaw_rate) else yaw_rate,
-        )
-        self._sp_time = now
-        self._sp_seen = True
-        self._sp_vel_or_acc = any(x == x for x in (*vel, *acc))
-        self._sp_timed_out = False
-        times = self._sp_times
-        times.append(now)
-        while times and times[0] <= now - 1.0:
-            times.popleft()
-
-    def _stream_ok(self, now: float) -> bool:
-        """More than 2 setpoints over the last second (PX4's offboard signal)."""
-        times = self._sp_times
-        while times and times[0] <= now - 1.0:
-            times.popleft()
-        return len(times) > OFFBOARD_MIN_SETPOINTS_PER_S
-
     # -- flight programs ---------------------------------------------------------------------
-    def _enter_program(self) -> None:
+    def enter_program(self) -> None:
         """Start the flight program of the current mode from the current state."""
-        table = _PX4_PROGRAMS if self.px4 else _ARDUPILOT_PROGRAMS
-        prog = table.get(self.mode, "hold")
-        self._prog = prog
+        prog = self.behaviour.program_of(self.mode)
+        self.program = prog
         self._hold = None
-        self._prog_target = None
-        p = self.physics.pos
-        if prog == "hold" and self.physics.on_ground:
+        self.program_target = None
+        p = self.position
+        if prog is Program.HOLD and self.physics.on_ground:
             self._hold = Target(position=(p[0], p[1], p[2]))
-        elif prog == "takeoff":
-            self._prog_target = Target(
-                position=(p[0], p[1], self._takeoff_down),
-                speed_up=self.params["MPC_TKO_SPEED"],
+        elif prog is Program.TAKEOFF:
+            self.program_target = Target(
+                position=(p[0], p[1], self.takeoff_down), speed_up=self.behaviour.takeoff_speed()
             )
-        elif prog == "land":
-            self._prog_target = Target(position=(p[0], p[1], NAN), velocity=(NAN, NAN, 0.5))
-        elif prog == "rtl":
+        elif prog in (Program.LAND, Program.DESCEND):
+            self.program_target = self._descent_target(p)
+        elif prog is Program.RTL:
             self._start_rtl()
+        self.behaviour.on_program(prog)
+
+    @staticmethod
+    def _descent_target(p: tuple[float, float, float]) -> Target:
+        return Target(position=(p[0], p[1], NAN), velocity=(NAN, NAN, 0.5))
 
     def _start_rtl(self) -> None:
-        p = self.physics.pos
-        if self.px4:
-            alt = self.params["RTL_RETURN_ALT"]
-        else:
-            alt = self.params["RTL_ALT"] / 100.0
-        home_down = self.home_local[2]
-        self._rtl_down = min(p[2], home_down - alt)
-        xy, up, down = self._auto_speeds()
-        if not self.px4 and self.params["RTL_SPEED"] > 0:
-            xy = self.params["RTL_SPEED"] / 100.0
+        p = self.position
         if self.physics.on_ground and not self.armed:
-            self._rtl_phase = "land"
-            self._prog_target = Target(position=(p[0], p[1], NAN), velocity=(NAN, NAN, 0.5))
+            self.rtl_phase = RtlPhase.LAND
+            self.program_target = self._descent_target(p)
             return
-        self._rtl_phase = "climb"
-        self._prog_target = Target(
+        self._rtl_down = min(p[2], self.home_local[2] - self.behaviour.rtl_altitude())
+        xy, up, down = self.behaviour.rtl_speeds()
+        self.rtl_phase = RtlPhase.CLIMB
+        self.program_target = Target(
             position=(p[0], p[1], self._rtl_down), speed_xy=xy, speed_up=up, speed_down=down
         )
 
-    def _land_speed(self) -> float:
-        h = -self.physics.pos[2]
-        p = self.params
-        if self.px4:
-            slow, fast = p["MPC_LAND_SPEED"], p["MPC_Z_V_AUTO_DN"]
-            alt1, alt2 = p["MPC_LAND_ALT1"], p["MPC_LAND_ALT2"]
-            if h <= alt2:
-                return slow
-            if h >= alt1 or alt1 <= alt2:
-                return max(slow, fast)
-            return slow + (max(slow, fast) - slow) * (h - alt2) / (alt1 - alt2)
-        slow = p["LAND_SPEED"] / 100.0
-        if h > p["LAND_ALT_LOW"] / 100.0:
-            high = p["LAND_SPEED_HIGH"] if p["LAND_SPEED_HIGH"] > 0 else p["WPNAV_SPEED_DN"]
-            return high / 100.0
-        return slow
+    def descending(self) -> bool:
+        """True while a program is bringing the vehicle down to land."""
+        return self.program in (Program.LAND, Program.DESCEND) or (
+            self.program is Program.RTL and self.rtl_phase is RtlPhase.LAND
+        )
 
     def _target(self, now: float) -> Target | None:
         """The target the controller tracks this step (None: no setpoint to track)."""
-        prog = self._prog
-        if prog == "hold":
-            return self._hold_target()
-        if prog == "setpoint":
-            sp = self._sp
-            if sp is None or (not self.px4 and self.physics.on_ground):
-                return self._hold_target()  # ArduPilot: setpoints never lift it off
-            if (
-                not self.px4
-                and self._sp_vel_or_acc
-                and not self._sp_timed_out
-                and self._sp_time is not None
-                and now - self._sp_time > self.params["GUID_TIMEOUT"]
-            ):
-                self._sp_timed_out = True
-                if sp.position[0] == sp.position[0]:
-                    self._sp = Target(position=sp.position, yaw=sp.yaw)
-                else:
-                    self._sp = None
-                    self._hold = None
-                return self._target(now)
-            return sp
-        if prog == "land" or (prog == "rtl" and self._rtl_phase == "land"):
-            t = self._prog_target
-            t.velocity = (NAN, NAN, self._land_speed())
+        prog = self.program
+        if prog is Program.HOLD:
+            return self.hold_target()
+        if prog is Program.SETPOINT:
+            return self.behaviour.setpoint_target(now)
+        if self.descending():
+            t = self.program_target
+            speed = self.behaviour.descent_speed()
+            if t.velocity[2] != speed:  # a new target object: models notice a new setpoint
+                accel = self.behaviour.descent_accel()
+                t = self.program_target = replace(t, velocity=(NAN, NAN, speed), accel_z=accel)
             return t
-        if prog == "ap_takeoff":
-            t0 = self._ap_takeoff_t0
-            if t0 is not None and now - t0 >= self.config.spool_up:
-                p = self._prog_target.position
-                if p[2] != self._takeoff_down:
-                    self._prog_target = Target(
-                        position=(p[0], p[1], self._takeoff_down),
-                        speed_up=ARDUPILOT_TAKEOFF_CLIMB,
-                    )
-            return self._prog_target
-        return self._prog_target
+        if prog is Program.GUIDED_TAKEOFF:
+            return self.behaviour.takeoff_target(now)
+        return self.program_target
 
-    def _hold_target(self) -> Target:
+    def set_hold(self, target: Target | None) -> None:
+        """Hold at ``target`` (None: brake, then hold where the vehicle stops)."""
+        self._hold = target
+
+    def hold_target(self) -> Target:
+        """Brake, then hold the position where the vehicle stopped."""
         if self._hold is not None:
             return self._hold
-        v = self.physics.vel
+        p = self.position
+        v = self.velocity
         if self.physics.on_ground or v[0] * v[0] + v[1] * v[1] + v[2] * v[2] < (
             HOLD_STOPPED_SPEED * HOLD_STOPPED_SPEED
         ):
-            p = self.physics.pos
             self._hold = Target(position=(p[0], p[1], p[2]))
             return self._hold
         return self._brake
 
-    def _after_step(self, now: float, out: list) -> None:
-        """Program transitions, takeoff / landing detection and auto-disarm."""
-        phys = self.physics
-        on_ground = phys.on_ground
-        if self.armed:
-            if self._was_on_ground and not on_ground:
-                self._has_flown = True
-                self._landed_since = None
-                if self.px4:
-                    out.append(statustext(_SEV_INFO, "Takeoff detected"))
-            elif on_ground and not self._was_on_ground and self.px4:
-                out.append(statustext(_SEV_INFO, "Landing detected"))
-        self._was_on_ground = on_ground
-        prog = self._prog
-        p = phys.pos
-        if prog == "takeoff" and self.armed:
-            if abs(p[2] - self._takeoff_down) < self.params["NAV_MC_ALT_RAD"]:
-                target = self._prog_target.position
-                self._set_mode("AUTO.LOITER", out)
-                self._hold = Target(position=target)
-        elif prog == "ap_takeoff":
-            if not on_ground and abs(p[2] - self._takeoff_down) < 0.1:
-                target = self._prog_target.position
-                self._prog = "setpoint"
-                self._sp = Target(position=target)
-                self._sp_vel_or_acc = False
-                self._sp_time = now
-                self._ap_takeoff_t0 = None
-                self._landed_since = None
-        elif prog == "rtl" and self.armed:
-            t = self._prog_target
-            if self._rtl_phase == "climb" and abs(p[2] - self._rtl_down) < 0.3:
-                xy, up, down = self._auto_speeds()
-                if not self.px4 and self.params["RTL_SPEED"] > 0:
-                    xy = self.params["RTL_SPEED"] / 100.0
-                h = self.home_local
-                self._rtl_phase = "return"
-                self._prog_target = Target(
-                    position=(h[0], h[1], self._rtl_down),
-                    speed_xy=xy,
-                    speed_up=up,
-                    speed_down=down,
-                )
-            elif self._rtl_phase == "return":
-                tp = t.position
-                v = phys.vel
-                if math.hypot(p[0] - tp[0], p[1] - tp[1]) < 0.3 and math.hypot(v[0], v[1]) < 0.3:
-                    self._rtl_phase = "land"
-                    self._prog_target = Target(
-                        position=(tp[0], tp[1], NAN), velocity=(NAN, NAN, 0.5)
-                    )
-        # auto-disarm on the ground
-        if self.armed and on_ground and prog != "ap_takeoff":
-            if self._landed_since is None:
-                self._landed_since = now
-            landed_for = now - self._landed_since
-            landing = prog == "land" or (prog == "rtl" and self._rtl_phase == "land")
-            if self.px4:
-                if self._has_flown:
-                    limit, text = self.params["COM_DISARM_LAND"], "Disarmed by landing"
-                else:
-                    limit = self.params["COM_DISARM_PRFLT"]
-                    text = "Disarmed by auto preflight disarming"
-            elif landing and self._has_flown:
-                limit, text = ARDUPILOT_LAND_DISARM_DELAY, "Disarming motors"
-            else:
-                limit, text = float(self.params["DISARM_DELAY"]), "Disarming motors"
-            if limit > 0 and landed_for >= limit:
-                self._do_disarm(text, out)
-        elif not on_ground:
-            self._landed_since = None
-
-    def _check_offboard_loss(self, now: float, out: list) -> None:
-        if not (self.px4 and self.armed and self.mode == "OFFBOARD"):
-            return
-        last = self._sp_time if self._sp_time is not None else self._armed_time
-        if now - last <= self.params["COM_OF_LOSS_T"] + OFFBOARD_LOSS_LATENCY:
-            return
-        action = _PX4_OFFBOARD_LOSS_ACTIONS.get(int(self.params["COM_OBL_RC_ACT"]), "POSCTL")
-        out.append(statustext(_SEV_CRIT, "Failsafe activated"))
-        if action:
-            self._set_mode(action, out, failsafe=True)
-        else:
-            self._set_mode("AUTO.LOITER", out, failsafe=True)
-            self._do_disarm("Disarmed by failsafe", out)
+    def _rtl_step(self) -> None:
+        """RTL phase transitions: climb, return over home, land."""
+        p = self.position
+        if self.rtl_phase is RtlPhase.CLIMB and abs(p[2] - self._rtl_down) < RTL_REACHED:
+            xy, up, down = self.behaviour.rtl_speeds()
+            h = self.home_local
+            self.rtl_phase = RtlPhase.RETURN
+            self.program_target = Target(
+                position=(h[0], h[1], self._rtl_down), speed_xy=xy, speed_up=up, speed_down=down
+            )
+        elif self.rtl_phase is RtlPhase.RETURN:
+            tp = self.program_target.position
+            v = self.velocity
+            if (
+                math.hypot(p[0] - tp[0], p[1] - tp[1]) < RTL_REACHED
+                and math.hypot(v[0], v[1]) < RTL_REACHED
+            ):
+                self.rtl_phase = RtlPhase.LAND
+                self.program_target = self._descent_target(tp)
 
     # -- time --------------------------------------------------------------------------------
     def step(self, dt: float, now: float) -> list[mavlink.MAVLink_message]:
@@ -1140,13 +660,16 @@ class Autopilot:
         self._now = max(self._now, now)
         n = max(1, int(math.ceil(dt / MAX_SUBSTEP - 1e-9))) if dt > MAX_SUBSTEP else 1
         h = dt / n
+        b = self.behaviour
         for k in range(n):
             t = now - (n - 1 - k) * h
-            self._check_offboard_loss(t, out)
+            b.before_step(t, h, out)
             target = self._target(t)
             self._last_target = target
             self.physics.step(h, target, self.armed)
-            self._after_step(t, out)
+            if self.program is Program.RTL and self.armed:
+                self._rtl_step()
+            b.after_step(t, out)
         self._drain(dt)
         return out
 
@@ -1160,33 +683,20 @@ class Autopilot:
     # -- messages out ------------------------------------------------------------------------
     def heartbeat(self) -> mavlink.MAVLink_heartbeat_message:
         """HEARTBEAT with this flavor's mode encoding."""
-        if self.px4:
-            base = modes.px4_base_mode(self.mode, self.armed, self._sp_seen)
-            custom = modes.px4_custom_mode(self.mode)
-            autopilot = M.MAV_AUTOPILOT_PX4
-        else:
-            base = modes.ardupilot_base_mode(self.mode, self.armed)
-            custom = modes.ardupilot_custom_mode(self.mode)
-            autopilot = M.MAV_AUTOPILOT_ARDUPILOTMEGA
-        if self.armed:
-            status = M.MAV_STATE_CRITICAL if self.failsafe else M.MAV_STATE_ACTIVE
-        else:
-            status = M.MAV_STATE_STANDBY
+        b = self.behaviour
+        base, custom = b.mode_words()
         return mavlink.MAVLink_heartbeat_message(
-            M.MAV_TYPE_QUADROTOR, autopilot, base, custom, status, 3
+            M.MAV_TYPE_QUADROTOR, b.autopilot_type, base, custom, b.system_status(), 3
         )
 
     def autopilot_version(self) -> mavlink.MAVLink_autopilot_version_message:
         """AUTOPILOT_VERSION with the capabilities MAVSDK looks for."""
-        if self.px4:
-            caps, version = PX4_CAPABILITIES, PX4_SW_VERSION
-        else:
-            caps, version = ARDUPILOT_CAPABILITIES, ARDUPILOT_SW_VERSION
+        b = self.behaviour
         uid = (0x4D4F434B << 16) | self.system_id  # "MOCK" + system id
         return mavlink.MAVLink_autopilot_version_message(
-            caps,
-            version,
-            version,
+            b.capabilities,
+            b.sw_version,
+            b.sw_version,
             0,
             0,
             [0] * 8,
@@ -1201,7 +711,7 @@ class Autopilot:
     def telemetry_message(self, msg_id: int, now: float) -> mavlink.MAVLink_message | None:
         """Build one streamable message now (None if it cannot be produced yet)."""
         builder = telemetry.BUILDERS.get(msg_id)
-        if builder is None or (not self.estimate_ready and msg_id in telemetry.ESTIMATE_GATED):
+        if builder is None or not self.behaviour.can_send(msg_id, float(now)):
             return None
         return builder(self, float(now))
 
@@ -1217,12 +727,12 @@ class Autopilot:
                 self._next_heartbeat = now + telemetry.HEARTBEAT_INTERVAL
         due = self.streams.due(now)
         if due:
-            ready = self.estimate_ready
+            can_send = self.behaviour.can_send
             builders = telemetry.BUILDERS
             for msg_id in due:
-                if not ready and msg_id in telemetry.ESTIMATE_GATED:
-                    continue
-                out.append(builders[msg_id](self, now))
+                if can_send(msg_id, now):
+                    out.append(builders[msg_id](self, now))
+        self.behaviour.unrequested(now, out)
         return out
 
     _HANDLERS = {

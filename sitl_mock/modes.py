@@ -9,8 +9,9 @@ setpoint has been received (PX4 derives the control flags from offboard_control_
 freshly booted vehicle switched to OFFBOARD reports 1 disarmed and 145 armed.
 
 ArduPilot Copter: ``custom_mode`` is the mode number; ``base_mode`` is
-CUSTOM_MODE_ENABLED | STABILIZE | MANUAL_INPUT, plus GUIDED while the position controller
-runs and SAFETY_ARMED when armed (``GCS_MAVLINK_Copter::base_mode``).
+CUSTOM_MODE_ENABLED | STABILIZE | MANUAL_INPUT, plus GUIDED in the modes that run the position
+controller (armed or not, as recorded: GUIDED reads 89 disarmed, 217 armed) and SAFETY_ARMED
+when armed (``GCS_MAVLINK_Copter::base_mode``).
 """
 
 from __future__ import annotations
@@ -63,16 +64,21 @@ PX4_MANUAL_ONLY = frozenset({"MANUAL", "ACRO", "STABILIZED"})
 ARDUPILOT_MODES: dict[int, str] = {
     0: "STABILIZE",
     2: "ALT_HOLD",
+    3: "AUTO",
     4: "GUIDED",
     5: "LOITER",
     6: "RTL",
     9: "LAND",
     16: "POSHOLD",
     17: "BRAKE",
+    21: "SMART_RTL",
+    27: "AUTO_RTL",
 }
 ARDUPILOT_NUMBERS: dict[str, int] = {v: k for k, v in ARDUPILOT_MODES.items()}
 ARDUPILOT_BOOT_MODE = "STABILIZE"
-_ARDUPILOT_POSITION_MODES = frozenset({"GUIDED", "LOITER", "RTL", "LAND", "POSHOLD", "BRAKE"})
+_ARDUPILOT_POSITION_MODES = frozenset(
+    {"AUTO", "GUIDED", "LOITER", "RTL", "LAND", "POSHOLD", "BRAKE", "SMART_RTL", "AUTO_RTL"}
+)
 
 
 def px4_custom_mode(name: str) -> int:
@@ -125,8 +131,8 @@ def ardupilot_custom_mode(name: str) -> int:
 def ardupilot_base_mode(name: str, armed: bool) -> int:
     """ArduCopter HEARTBEAT ``base_mode`` for a mode."""
     base = CUSTOM | _STAB | _MANUAL
+    if name in _ARDUPILOT_POSITION_MODES:
+        base |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED  # recorded 89 disarmed, 217 armed
     if armed:
         base |= ARMED_FLAG
-        if name in _ARDUPILOT_POSITION_MODES:
-            base |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
     return base

@@ -139,11 +139,11 @@ class Streams:
 
 # -- message builders ----------------------------------------------------------------------
 def _ms(ap: Autopilot, now: float) -> int:
-    return int(max(0.0, now - ap.boot_time) * 1000.0) & 0xFFFFFFFF
+    return int(ap.boot_seconds(now) * 1000.0) & 0xFFFFFFFF
 
 
 def _us(ap: Autopilot, now: float) -> int:
-    return int(max(0.0, now - ap.boot_time) * 1e6)
+    return int(ap.boot_seconds(now) * 1e6)
 
 
 def _e7(deg: float) -> int:
@@ -191,8 +191,8 @@ def extended_sys_state(ap: Autopilot, now: float) -> mavlink.MAVLink_extended_sy
 
 
 def local_position_ned(ap: Autopilot, now: float) -> mavlink.MAVLink_local_position_ned_message:
-    """LOCAL_POSITION_NED in the vehicle's own frame (origin = spawn point)."""
-    n, e, d, vn, ve, vd = ap.physics.state()
+    """LOCAL_POSITION_NED in the vehicle's own frame (origin = spawn point), as estimated."""
+    n, e, d, vn, ve, vd = ap.physics.estimate()
     return mavlink.MAVLink_local_position_ned_message(_ms(ap, now), n, e, d, vn, ve, vd)
 
 
@@ -220,7 +220,7 @@ def attitude_quaternion(ap: Autopilot, now: float) -> mavlink.MAVLink_attitude_q
 def global_position_int(ap: Autopilot, now: float) -> mavlink.MAVLink_global_position_int_message:
     """GLOBAL_POSITION_INT: geodetic position consistent with the fleet origin."""
     lat, lon, alt = ap.geodetic()
-    _n, _e, _d, vn, ve, vd = ap.physics.state()
+    _n, _e, _d, vn, ve, vd = ap.physics.estimate()
     hdg = int(round(math.degrees(ap.physics.yaw) * 100.0)) % 36000
     return mavlink.MAVLink_global_position_int_message(
         _ms(ap, now),

@@ -16,6 +16,7 @@ from pymavlink.dialects.v20 import common as M
 
 from sitl_mock.autopilot import Autopilot, VehicleConfig
 from sitl_mock.geo import EARTH_RADIUS, MapProjection, geodetic_to_ned, ned_to_geodetic
+from sitl_mock.modes import PX4_MODES as PX4_MODE_NUMBERS
 from sitl_mock.params import PX4_PARAMS
 
 DT = 0.004
@@ -31,6 +32,7 @@ class Sim:
 
     def __init__(self, flavor: str = "px4", **kw: object) -> None:
         index = int(kw.pop("index", 0))
+        kw.setdefault("model", "ideal")  # protocol tests: the exact double integrator
         self.ap = Autopilot(VehicleConfig(index=index, flavor=flavor, **kw))
         self.t = 0.0
         self.gcs = M.MAVLink(None, srcSystem=255, srcComponent=190)
@@ -58,7 +60,10 @@ class Sim:
         tgt = self.ap.system_id if target is None else target
         replies = self.send(M.MAVLink_command_long_message(tgt, 1, command, 0, *p))
         acks = [r for r in replies if r.get_type() == "COMMAND_ACK"]
-        assert len(acks) == 1
+        # PX4 v1.16 ACKs a DO_SET_MODE twice (recorded), everything else once
+        twice = self.ap.flavor == "px4" and command == M.MAV_CMD_DO_SET_MODE
+        assert len(acks) == (2 if twice else 1)
+        assert all(a.result == acks[0].result for a in acks)
         assert acks[0].command == command
         assert acks[0].target_system == 255 and acks[0].target_component == 190
         return acks[0].result, [r for r in replies if r.get_type() != "COMMAND_ACK"]
@@ -96,7 +101,8 @@ class Sim:
                 return
 
     def texts(self) -> list[str]:
-        return [m.text for _t, m in self.events if m.get_type() == "STATUSTEXT"]
+        """STATUSTEXTs of step(); PX4's event texts end in a tab on the wire, dropped here."""
+        return [m.text.rstrip("\t") for _t, m in self.events if m.get_type() == "STATUSTEXT"]
 
     def hb(self) -> M.MAVLink_heartbeat_message:
         return self.rt([self.ap.heartbeat()])[0]
@@ -169,7 +175,6 @@ def test_px4_boot_heartbeat_and_mode_encodings() -> None:
     assert mavutil.mode_string_v10(hb) == "LOITER"
     expected = {
         "OFFBOARD": (0x00060000, 1, "OFFBOARD"),
-        "POSCTL": (0x00030000, 81, "POSCTL"),
         "AUTO.LAND": (0x06040000, 29, "LAND"),
         "AUTO.RTL": (0x05040000, 29, "RTL"),
         "AUTO.TAKEOFF": (0x02040000, 29, "TAKEOFF"),
@@ -197,10 +202,13 @@ def test_px4_offboard_armed_heartbeat_is_145() -> None:
     assert mavutil.mode_string_v10(hb) == "OFFBOARD"
 
 
-def test_px4_manual_modes_rejected_without_rc_and_unknown_mode_denied() -> None:
+def test_px4_rc_modes_acked_but_not_entered_without_rc_and_unknown_mode_denied() -> None:
     sim = Sim()
-    assert sim.mode("MANUAL") == M.MAV_RESULT_TEMPORARILY_REJECTED
-    assert sim.ap.mode == "AUTO.LOITER"
+    for name, text in (("MANUAL", "Manual"), ("POSCTL", "Position"), ("ALTCTL", "Altitude")):
+        result, others = sim.cmd(M.MAV_CMD_DO_SET_MODE, 1, *PX4_MODE_NUMBERS[name])
+        assert result == M.MAV_RESULT_ACCEPTED  # PX4 ACKs every mode command
+        assert sim.ap.mode == "AUTO.LOITER"
+        assert [o.text for o in others] == [f"Switching to {text} is currently not available"]
     assert sim.cmd(M.MAV_CMD_DO_SET_MODE, 1, 42, 0)[0] == M.MAV_RESULT_DENIED
     assert sim.cmd(M.MAV_CMD_DO_SET_MODE, 1, 4, 77)[0] == M.MAV_RESULT_DENIED
 
@@ -224,10 +232,13 @@ def test_px4_arming_in_offboard_without_stream_is_temporarily_rejected() -> None
     result, others = sim.cmd(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     assert result == M.MAV_RESULT_TEMPORARILY_REJECTED
     assert any(o.get_type() == "STATUSTEXT" for o in others)
+    # the recorded text, cut to the 50 characters of STATUSTEXT.text
+    assert [o.text for o in others] == ["Arming denied: Resolve system health failures firs"]
     sim.run(1.0)
     assert not sim.ap.armed and not sim.hb().base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
-    # 2 Hz is not "more than 2 Hz"
-    sim.run(2.0, sp=hover_sp(sim), rate=2.0)
+    # one setpoint is an offboard signal for COM_OF_LOSS_T (1 s), no longer
+    hover_sp(sim)()
+    sim.run(1.2)
     assert sim.arm() == M.MAV_RESULT_TEMPORARILY_REJECTED
     sys_status = sim.tel_of("SYS_STATUS")[-1]
     assert not sys_status.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK
@@ -285,22 +296,24 @@ def test_px4_offboard_loss_failsafe_after_com_of_loss_t() -> None:
     last = sim.t
     sim.setpoint(VEL_ONLY, vel=(2.0, 0.0, 0.0))  # last setpoint: fly north
     sim.run(5.0)
-    times = [
-        t for t, m in sim.events if m.get_type() == "STATUSTEXT" and m.text == "Failsafe activated"
-    ]
+    failsafe = "Failsafe activated\t"  # PX4's event text, with its tab
+    times = [t for t, m in sim.events if m.get_type() == "STATUSTEXT" and m.text == failsafe]
     assert len(times) == 1
     loss_t = sim.ap.params["COM_OF_LOSS_T"]
-    assert loss_t < times[0] - last < loss_t + 1.0  # ~1.5 s with the default 1.0 s
+    assert loss_t < times[0] - last < loss_t + 0.15  # recorded 1.055-1.14 s with 1.0 s
     assert sim.ap.mode == "POSCTL"  # COM_OBL_RC_ACT 0: Position mode
     hb = sim.hb()
     assert hb.custom_mode == 0x00030000 and mavutil.mode_string_v10(hb) == "POSCTL"
     assert hb.system_status == M.MAV_STATE_CRITICAL
-    # until the failsafe it kept the last setpoint (2 m/s north), then braked and holds
-    sim.run(4.0)
-    v = sim.ap.velocity
-    assert math.hypot(*v) < 0.05 and sim.ap.armed and not sim.ap.landed
-    n = sim.ap.position[0]
-    assert 2.0 < n < 6.0
+    # until the failsafe it kept the last setpoint (2 m/s north), then, in POSCTL without RC,
+    # it stops over the ground and descends at MPC_LAND_SPEED, lands and disarms (recorded)
+    sim.run(3.0)
+    assert sim.ap.velocity[2] == pytest.approx(sim.ap.params["MPC_LAND_SPEED"], abs=0.02)
+    assert math.hypot(*sim.ap.velocity[:2]) < 0.05 and 0.5 < sim.ap.position[0] < 3.0
+    sim.run(10.0)
+    assert sim.ap.landed and not sim.ap.armed
+    assert "Landing detected" in sim.texts() and "Disarmed by landing" in sim.texts()
+    assert sim.ap.mode == "OFFBOARD"  # recorded: the failsafe ends with the disarm
 
 
 def test_px4_offboard_loss_action_and_timeout_follow_params() -> None:
@@ -615,7 +628,7 @@ def test_reboot_comes_back_on_the_ground_with_a_new_boot_time() -> None:
     _offboard_flying(sim)
     sim.ap.reboot(sim.t)
     assert not sim.ap.armed and sim.ap.landed and sim.ap.mode == "AUTO.LOITER"
-    assert sim.ap.truth()[:3] == (5.0, 5.0, 0.0)
+    assert sim.ap.truth()[:3] == pytest.approx((5.0, 5.0, 0.0), abs=1e-6)
     assert sim.ap.boot_time == sim.t and sim.ap.stats["reboots"] == 1
     sim.run(0.1)
     assert sim.tel_of("LOCAL_POSITION_NED")[-1].time_boot_ms <= 100
@@ -680,17 +693,23 @@ def test_ardupilot_params_are_c_cast() -> None:
 
 # ------------------------------------------------------------------------ ArduPilot
 def test_ardupilot_silent_until_asked_and_gated_by_the_estimate() -> None:
-    sim = Sim("ardupilot", estimate_delay=2.0)
-    sim.run(1.0)
+    sim = Sim("ardupilot", estimate_delay=2.0)  # origin at 2.0 * 19.5 / 41 = 0.95 s
+    sim.run(0.9)
     assert {m.get_type() for _t, m in sim.tel} == {"HEARTBEAT"}
+    sim.run(0.1)  # the origin is set: GPS_GLOBAL_ORIGIN and HOME_POSITION come unrequested
+    assert {m.get_type() for _t, m in sim.tel} == {
+        "HEARTBEAT", "GPS_GLOBAL_ORIGIN", "HOME_POSITION"
+    }
     hb = sim.hb()
     assert hb.autopilot == M.MAV_AUTOPILOT_ARDUPILOTMEGA and hb.custom_mode == 0
     assert mavutil.mode_string_v10(hb) == "STABILIZE"
     lpn = M.MAVLINK_MSG_ID_LOCAL_POSITION_NED
     for msg_id in (lpn, M.MAVLINK_MSG_ID_HOME_POSITION, M.MAVLINK_MSG_ID_SYS_STATUS):
         assert sim.cmd(M.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 100000)[0] == (M.MAV_RESULT_ACCEPTED)
+    t_asked = sim.t
     sim.run(0.9)  # t = 1.9: estimate not there yet
-    assert sim.tel_of("LOCAL_POSITION_NED") == [] and sim.tel_of("HOME_POSITION") == []
+    assert sim.tel_of("LOCAL_POSITION_NED") == []
+    assert len(sim.tel_of("HOME_POSITION", since=t_asked)) >= 8  # the origin exists
     status = sim.tel_of("SYS_STATUS")[-1]
     assert not status.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK
     sim.run(0.5)
@@ -731,7 +750,8 @@ def test_ardupilot_guided_disarmed_and_arming_needs_the_estimate() -> None:
     sim.run(1.1)
     assert sim.arm() == M.MAV_RESULT_ACCEPTED and sim.ap.armed
     hb = sim.hb()
-    assert hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED and hb.system_status == M.MAV_STATE_ACTIVE
+    # armed on the ground reads STANDBY: ArduCopter is ACTIVE only while flying (recorded)
+    assert hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED and hb.system_status == M.MAV_STATE_STANDBY
 
 
 def test_ardupilot_setpoints_never_lift_off_only_takeoff_does() -> None:
@@ -743,14 +763,17 @@ def test_ardupilot_setpoints_never_lift_off_only_takeoff_does() -> None:
     result, _ = sim.cmd(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 10.0)
     assert result == M.MAV_RESULT_ACCEPTED
     sim.run(0.9)
-    assert sim.ap.landed and sim.ap.armed  # spooling up
+    assert sim.ap.landed and sim.ap.armed  # spooling up: still ON_GROUND (as recorded)
+    ess = sim.rt([sim.ap.telemetry_message(M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, sim.t)])[0]
+    assert ess.landed_state == M.MAV_LANDED_STATE_ON_GROUND
+    sim.run(0.2)
     ess = sim.rt([sim.ap.telemetry_message(M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, sim.t)])[0]
     assert ess.landed_state == M.MAV_LANDED_STATE_TAKEOFF
-    sim.run(3.1)
+    sim.run(2.9)  # up to speed at WPNAV_ACCEL_Z (1 m/s^2), still far from 10 m
     d0, t0 = sim.ap.position[2], sim.t
-    sim.run(2.0)
+    sim.run(1.0)
     climb = -(sim.ap.position[2] - d0) / (sim.t - t0)
-    assert climb == pytest.approx(1.8, abs=0.02)
+    assert climb == pytest.approx(sim.ap.params["WPNAV_SPEED_UP"] / 100.0, abs=0.02)
     sim.run(8.0)
     assert -sim.ap.position[2] == pytest.approx(10.0, abs=0.05) and sim.ap.mode == "GUIDED"
     # takeoff is refused when not GUIDED / not armed / flying
