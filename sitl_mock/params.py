@@ -5,25 +5,18 @@ PX4 encodes integer parameters *bytewise*: the int32 bits are reinterpreted as t
 ArduPilot casts numerically (C_CAST): ``param_value`` is the number as a float, with the
 parameter's own integer type.  Parameters are listed alphabetically (index = position).
 
-The mock obeys these (the autopilot re-reads them after every PARAM_SET):
-
-* PX4: COM_OF_LOSS_T, COM_OBL_RC_ACT, COM_DISARM_PRFLT, COM_DISARM_LAND, MIS_TAKEOFF_ALT,
-  MPC_XY_VEL_MAX, MPC_Z_VEL_MAX_UP, MPC_Z_VEL_MAX_DN, MPC_ACC_HOR_MAX, MPC_ACC_UP_MAX,
-  MPC_ACC_DOWN_MAX, MPC_XY_CRUISE, MPC_Z_V_AUTO_UP, MPC_Z_V_AUTO_DN, MPC_TKO_SPEED,
-  MPC_LAND_SPEED, MPC_LAND_ALT1, MPC_LAND_ALT2, MPC_XY_P, MPC_XY_VEL_P_ACC, MPC_Z_P,
-  MPC_Z_VEL_P_ACC, MPC_YAWRAUTO_MAX, NAV_MC_ALT_RAD, RTL_RETURN_ALT.
-* ArduPilot: GUID_TIMEOUT, DISARM_DELAY, WPNAV_SPEED, WPNAV_SPEED_UP, WPNAV_SPEED_DN,
-  WPNAV_ACCEL, WPNAV_ACCEL_Z, LAND_SPEED, RTL_ALT, RTL_SPEED, PSC_POSXY_P, PSC_VELXY_P,
-  PSC_POSZ_P, PSC_VELZ_P.
-
-The rest are there because MAVSDK and ground stations read them (CAL_*_ID, SYS_HITL, ...).
+Every parameter of the real vehicles is there, with its recorded default (``sitl_mock/data``);
+the vehicle model and the behaviour read theirs by name after every PARAM_SET, so a changed
+gain, limit, timeout or failsafe action applies at once.
 """
 
 from __future__ import annotations
 
+import json
 import math
 import struct
 from dataclasses import dataclass
+from importlib import resources
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -53,88 +46,24 @@ class ParamDef:
     type: int
 
 
-PX4_PARAMS: tuple[ParamDef, ...] = (
-    ParamDef("BAT1_N_CELLS", 4, INT32),
-    ParamDef("CAL_ACC0_ID", 1310988, INT32),
-    ParamDef("CAL_ACC1_ID", 1310996, INT32),
-    ParamDef("CAL_BARO0_ID", 6620172, INT32),
-    ParamDef("CAL_GYRO0_ID", 1310988, INT32),
-    ParamDef("CAL_GYRO1_ID", 1310996, INT32),
-    ParamDef("CAL_MAG0_ID", 197388, INT32),
-    ParamDef("CAL_MAG1_ID", 197644, INT32),
-    ParamDef("COM_ARM_WO_GPS", 1, INT32),
-    ParamDef("COM_DISARM_LAND", 2.0, REAL32),
-    ParamDef("COM_DISARM_PRFLT", 10.0, REAL32),
-    ParamDef("COM_OBL_RC_ACT", 0, INT32),
-    ParamDef("COM_OF_LOSS_T", 1.0, REAL32),
-    ParamDef("COM_RCL_EXCEPT", 0, INT32),
-    ParamDef("COM_RC_IN_MODE", 3, INT32),
-    ParamDef("MAV_SYS_ID", SYSID, INT32),
-    ParamDef("MAV_TYPE", 2, INT32),
-    ParamDef("MIS_TAKEOFF_ALT", 2.5, REAL32),
-    ParamDef("MPC_ACC_DOWN_MAX", 3.0, REAL32),
-    ParamDef("MPC_ACC_HOR", 3.0, REAL32),
-    ParamDef("MPC_ACC_HOR_MAX", 5.0, REAL32),
-    ParamDef("MPC_ACC_UP_MAX", 4.0, REAL32),
-    ParamDef("MPC_LAND_ALT1", 10.0, REAL32),
-    ParamDef("MPC_LAND_ALT2", 5.0, REAL32),
-    ParamDef("MPC_LAND_SPEED", 0.7, REAL32),
-    ParamDef("MPC_TKO_SPEED", 1.5, REAL32),
-    ParamDef("MPC_XY_CRUISE", 5.0, REAL32),
-    ParamDef("MPC_XY_P", 0.95, REAL32),
-    ParamDef("MPC_XY_VEL_MAX", 12.0, REAL32),
-    ParamDef("MPC_XY_VEL_P_ACC", 1.8, REAL32),
-    ParamDef("MPC_YAWRAUTO_MAX", 45.0, REAL32),
-    ParamDef("MPC_Z_P", 1.0, REAL32),
-    ParamDef("MPC_Z_VEL_MAX_DN", 1.5, REAL32),
-    ParamDef("MPC_Z_VEL_MAX_UP", 3.0, REAL32),
-    ParamDef("MPC_Z_VEL_P_ACC", 4.0, REAL32),
-    ParamDef("MPC_Z_V_AUTO_DN", 1.5, REAL32),
-    ParamDef("MPC_Z_V_AUTO_UP", 3.0, REAL32),
-    ParamDef("NAV_DLL_ACT", 0, INT32),
-    ParamDef("NAV_MC_ALT_RAD", 0.8, REAL32),
-    ParamDef("NAV_RCL_ACT", 2, INT32),
-    ParamDef("RTL_DESCEND_ALT", 30.0, REAL32),
-    ParamDef("RTL_LAND_DELAY", 0.0, REAL32),
-    ParamDef("RTL_RETURN_ALT", 60.0, REAL32),
-    ParamDef("SENS_BOARD_ROT", 0, INT32),
-    ParamDef("SYS_AUTOSTART", 4001, INT32),
-    ParamDef("SYS_HITL", 0, INT32),
-)
+#: parameters that carry the vehicle's own system id
+SYSID_PARAMS = frozenset({"MAV_SYS_ID", "MAV_SYSID"})
 
-ARDUPILOT_PARAMS: tuple[ParamDef, ...] = (
-    ParamDef("AHRS_EKF_TYPE", 3, INT8),
-    ParamDef("ANGLE_MAX", 3000, INT16),
-    ParamDef("ARMING_CHECK", 1, INT32),
-    ParamDef("BATT_CAPACITY", 3300, INT32),
-    ParamDef("BATT_MONITOR", 4, INT8),
-    ParamDef("DISARM_DELAY", 10, INT8),
-    ParamDef("FRAME_CLASS", 1, INT8),
-    ParamDef("FRAME_TYPE", 1, INT8),
-    ParamDef("FS_GCS_ENABLE", 0, INT8),
-    ParamDef("GUID_OPTIONS", 0, INT32),
-    ParamDef("GUID_TIMEOUT", 3.0, REAL32),
-    ParamDef("LAND_ALT_LOW", 1000, INT16),
-    ParamDef("LAND_SPEED", 50, INT16),
-    ParamDef("LAND_SPEED_HIGH", 0, INT16),
-    ParamDef("LOIT_SPEED", 1250.0, REAL32),
-    ParamDef("PILOT_SPEED_UP", 250, INT16),
-    ParamDef("PILOT_TKOFF_ALT", 0.0, REAL32),
-    ParamDef("PSC_POSXY_P", 1.0, REAL32),
-    ParamDef("PSC_POSZ_P", 1.0, REAL32),
-    ParamDef("PSC_VELXY_P", 2.0, REAL32),
-    ParamDef("PSC_VELZ_P", 5.0, REAL32),
-    ParamDef("RTL_ALT", 1500, INT32),
-    ParamDef("RTL_SPEED", 0.0, REAL32),
-    ParamDef("SYSID_MYGCS", 255, INT16),
-    ParamDef("SYSID_THISMAV", SYSID, INT16),
-    ParamDef("WPNAV_ACCEL", 250.0, REAL32),
-    ParamDef("WPNAV_ACCEL_Z", 100.0, REAL32),
-    ParamDef("WPNAV_SPEED", 1000.0, REAL32),
-    ParamDef("WPNAV_SPEED_DN", 150.0, REAL32),
-    ParamDef("WPNAV_SPEED_UP", 250.0, REAL32),
-    ParamDef("WP_YAW_BEHAVIOR", 2, INT8),
-)
+
+def load_params(flavor: str) -> tuple[ParamDef, ...]:
+    """The complete parameter set a real vehicle of ``flavor`` reported (names, defaults and
+    MAVLink types read with PARAM_REQUEST_LIST from PX4 v1.16.0 SITL / ArduCopter 4.7-dev
+    SITL), the system-id parameters replaced by the vehicle's own."""
+    name = "px4_params.json" if flavor == "px4" else "ardupilot_params.json"
+    data = json.loads(resources.files("sitl_mock.data").joinpath(name).read_text())
+    return tuple(
+        ParamDef(key, SYSID if key in SYSID_PARAMS else value, int(ptype))
+        for key, (value, ptype) in data["params"].items()
+    )
+
+
+PX4_PARAMS: tuple[ParamDef, ...] = load_params("px4")
+ARDUPILOT_PARAMS: tuple[ParamDef, ...] = load_params("ardupilot")
 
 
 def int_to_float_bytewise(value: int) -> float:

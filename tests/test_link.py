@@ -543,7 +543,7 @@ def test_read_param_floats_and_integers_as_each_flavor_encodes_them(flavor: str)
     """PARAM_REQUEST_READ by name: a float parameter, an integer one (PX4 sends its bits in
     the float field, ArduPilot a cast) and an unknown name (no answer: LinkTimeout)."""
     px4 = flavor == "px4"
-    names = ("COM_OF_LOSS_T", "MAV_SYS_ID") if px4 else ("GUID_TIMEOUT", "SYSID_THISMAV")
+    names = ("COM_OF_LOSS_T", "MAV_SYS_ID") if px4 else ("GUID_TIMEOUT", "MAV_SYSID")
 
     async def main() -> None:
         port = free_port_block(2, 10)
