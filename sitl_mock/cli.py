@@ -10,7 +10,7 @@ import sys
 from collections.abc import Sequence
 
 from .faults import FaultError
-from .fleet import DEFAULT_ORIGIN, FleetError, MockFleet
+from .fleet import DEFAULT_ORIGIN, MODELS, FleetError, MockFleet
 from .signing import SigningError, read_signing_key_file
 
 __all__ = ["main", "build_parser"]
@@ -67,6 +67,21 @@ def _nonneg_float(text: str) -> float:
     return v
 
 
+def _wind(text: str) -> dict:
+    """N,E[,D[,GUST]] in m/s -> a wind spec of sitl_mock.model."""
+    try:
+        parts = [float(x) for x in text.split(",")]
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(f"bad wind {text!r}: expected N,E[,D[,GUST]]") from e
+    if not 2 <= len(parts) <= 4 or not all(math.isfinite(x) for x in parts):
+        raise argparse.ArgumentTypeError(f"bad wind {text!r}: expected N,E[,D[,GUST]]")
+    steady = tuple(parts[:3]) + (0.0,) * (3 - len(parts[:3]))
+    gust = parts[3] if len(parts) == 4 else 0.0
+    if gust < 0:
+        raise argparse.ArgumentTypeError(f"bad wind {text!r}: gusts must be >= 0")
+    return {"steady": steady, "gust_sigma": (gust, gust, gust / 2.0)}
+
+
 def _port(text: str) -> int:
     v = _positive_int(text)
     if v > 65535:
@@ -111,8 +126,41 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--physics-rate", type=_positive_float, default=250.0, metavar="HZ")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--estimate-delay", type=_nonneg_float, metavar="S", help="position settling")
-    p.add_argument("--spool-up", type=_nonneg_float, metavar="S", help="motor spool-up time")
+    p.add_argument(
+        "--model",
+        choices=MODELS,
+        help="vehicle model: the fitted px4 or ardupilot controller, or the ideal double "
+        "integrator (default: the flavor's own)",
+    )
+    p.add_argument(
+        "--clock-rate",
+        type=_positive_float,
+        default=1.0,
+        metavar="R",
+        help="vehicle boot-clock seconds per sim second, like a SITL under load (default 1)",
+    )
+    p.add_argument(
+        "--wind",
+        type=_wind,
+        metavar="N,E[,D[,GUST]]",
+        help="steady wind (m/s, NED, blowing towards) plus gusts of GUST m/s RMS (default none)",
+    )
+    p.add_argument(
+        "--noise", action="store_true", help="position-estimate error like the flavor's SITL"
+    )
+    p.add_argument(
+        "--estimate-delay",
+        type=_nonneg_float,
+        metavar="S",
+        help="ArduPilot: position estimate S s after boot (default 41, the recorded ArduCopter "
+        "start-up; origin and arming scale with it)",
+    )
+    p.add_argument(
+        "--spool-up",
+        type=_nonneg_float,
+        metavar="S",
+        help="ArduPilot: NAV_TAKEOFF to the start of the climb (default 3.35)",
+    )
     p.add_argument(
         "--duration", type=_positive_float, metavar="S", help="stop after S wall seconds"
     )
@@ -176,6 +224,10 @@ def _fleet_kwargs(args: argparse.Namespace) -> dict:
         estimate_delay=args.estimate_delay,
         spool_up=args.spool_up,
         signing_key=signing_key,
+        model=args.model,
+        clock_rate=args.clock_rate,
+        wind=args.wind,
+        noise=True if args.noise else None,
     )
 
 

@@ -30,6 +30,7 @@ __all__ = ["MockFleet", "FleetError", "parse_spawn", "DEFAULT_ORIGIN"]
 log = logging.getLogger(__name__)
 
 DEFAULT_ORIGIN = (47.397742, 8.545594, 488.0)
+MODELS = ("ideal", "px4", "ardupilot")  # vehicle models; None: the flavor's own
 UDP_BASE_PORT = 14540
 TCP_BASE_PORT = 5760
 TCP_PORT_STEP = 10
@@ -105,9 +106,14 @@ class MockFleet:
     """N mock MAVLink vehicles: use as ``async with MockFleet(n, ...) as fleet``.
 
     Vehicle i has system id i + 1, component 1.  UDP (PX4 SITL): it sends to
-    ``host:base_port + i`` (base 14540) and answers whoever talks back.  TCP (ArduPilot SITL):
-    it listens on ``host:base_port + 10 * i`` (base 5760).  Times are sim seconds
-    (``wall * speed_factor``).
+    ``host:base_port + i`` (base 14540) until a ground station talks, then to the address
+    of the first valid MAVLink frame (moved only by a valid frame from another address).
+    TCP (ArduPilot SITL): it listens on ``host:base_port + 10 * i`` (base 5760).  Times are
+    sim seconds (``wall * speed_factor``).
+
+    ``model`` picks the vehicle model ("ideal", "px4", "ardupilot"; None: the flavor's fitted
+    model), ``clock_rate`` the vehicle boot-clock seconds per sim second (a slow SITL: 0.95),
+    ``wind`` and ``noise`` the seeded disturbances of :mod:`sitl_mock.model` (off: None).
 
     ``signing_key`` (32 bytes, 64 hex digits or a passphrase, shared by every vehicle) turns on
     MAVLink 2 signing: each vehicle signs all it sends and drops unsigned or badly signed
@@ -134,6 +140,10 @@ class MockFleet:
         estimate_delay: float | None = None,
         spool_up: float | None = None,
         signing_key: bytes | str | None = None,
+        model: str | None = None,
+        clock_rate: float = 1.0,
+        wind: Any = None,
+        noise: Any = None,
     ) -> None:
         if not isinstance(n, int) or n < 1:
             raise FleetError(f"need at least one vehicle, got {n!r}")
@@ -145,6 +155,10 @@ class MockFleet:
             raise FleetError(f"transport must be udp or tcp, got {transport!r}")
         if not (speed_factor > 0 and math.isfinite(speed_factor)):
             raise FleetError(f"speed factor must be > 0, got {speed_factor}")
+        if model is not None and model not in MODELS:
+            raise FleetError(f"model must be one of {', '.join(MODELS)}, got {model!r}")
+        if not (clock_rate > 0 and math.isfinite(clock_rate)):
+            raise FleetError(f"clock rate must be > 0, got {clock_rate}")
         if not (physics_rate > 0 and math.isfinite(physics_rate)):
             raise FleetError(f"physics rate must be > 0 Hz, got {physics_rate}")
         if len(origin) != 3 or not all(math.isfinite(float(x)) for x in origin):
@@ -175,6 +189,10 @@ class MockFleet:
         self.dt = 1.0 / self.physics_rate
         self.estimate_delay = estimate_delay
         self.spool_up = spool_up
+        self.model = model
+        self.clock_rate = float(clock_rate)
+        self.wind = wind
+        self.noise = noise
         try:
             self.signing_key = None if signing_key is None else parse_signing_key(signing_key)
         except SigningError as e:
@@ -232,6 +250,10 @@ class MockFleet:
                     seed=self.seed * 1000 + i,
                     refuse_arm=self._faults[i].refuse_arm,
                     boot_time=-self.boot_stagger(i),
+                    model=self.model,
+                    clock_rate=self.clock_rate,
+                    wind=self.wind,
+                    noise=self.noise,
                 )
                 if self.estimate_delay is not None:
                     kw["estimate_delay"] = self.estimate_delay

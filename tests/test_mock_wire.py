@@ -270,9 +270,10 @@ def test_several_vehicles_one_process_common_frame(tmp_path: Path) -> None:
         assert {r.sysid for r in rows} == {1, 2, 3}
         # vehicle 1 (index 1) spawned 5 m east of the origin on a 2x2 grid; its truth is in
         # the fleet frame: its local target (3, -1) is (3, 4) there.
-        near = [r for r in rows if r.sysid == 2 and abs(r.down + 4.0) < 0.15]
+        # (the fitted PX4 model comes within the 0.3 m the ground station waits for)
+        near = [r for r in rows if r.sysid == 2 and abs(r.down + 4.0) < 0.3]
         assert near, "vehicle 2 never reached its target altitude"
-        assert any(abs(r.north - 3.0) < 0.4 and abs(r.east - 4.0) < 0.4 for r in near)
+        assert any(math.dist((r.north, r.east, r.down), (3.0, 4.0, -4.0)) < 0.35 for r in near)
         # 20 Hz at a 250 Hz physics step: samples at the first step past each 50 ms mark.
         t1 = [r.t for r in rows if r.sysid == 1]
         dts = {round(b - a, 3) for a, b in zip(t1, t1[1:], strict=False)}
@@ -301,7 +302,10 @@ async def ardupilot_flight(
     hb = await gcs.heartbeat(lambda m: True)
     assert hb.autopilot == M.MAV_AUTOPILOT_ARDUPILOTMEGA and hb.custom_mode == 0  # STABILIZE
     await fleet.sleep(1.0)
-    assert {m.get_type() for _, m in gcs.log} <= {"HEARTBEAT"}, "ArduPilot talks before asked"
+    # no streams before asked; only what real ArduCopter sends unrequested once its origin
+    # is set (recorded: GPS_GLOBAL_ORIGIN, HOME_POSITION, TIMESYNC requests)
+    unasked = {"HEARTBEAT", "GPS_GLOBAL_ORIGIN", "HOME_POSITION", "TIMESYNC"}
+    assert {m.get_type() for _, m in gcs.log} <= unasked, "ArduPilot talks before asked"
     gcs.mav.request_data_stream_send(gcs.sysid, 1, M.MAV_DATA_STREAM_ALL, 10, 1)
     await wait_estimate(gcs)
     gcs.mav.set_mode_send(gcs.sysid, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4)  # GUIDED
