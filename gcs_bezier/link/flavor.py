@@ -6,7 +6,7 @@ param2 = main, param3 = sub.  ArduCopter's ``custom_mode`` is the mode number, t
 goes to DO_SET_MODE param2.
 
 Modes are asked for by a flavor-neutral name: ``offboard`` (PX4 OFFBOARD, ArduPilot GUIDED),
-``guided`` (the same), ``hold`` (PX4 AUTO.LOITER, ArduPilot LOITER), ``land``, ``rtl``,
+``guided`` (the same), ``hold`` (PX4 AUTO.LOITER, ArduPilot BRAKE), ``land``, ``rtl``,
 ``takeoff`` (PX4 only), ``position`` (PX4 POSCTL, ArduPilot POSHOLD), ``brake``,
 ``stabilize``, or by the flavor's own name (``"AUTO.LOITER"``, ``"BRAKE"``).
 """
@@ -114,7 +114,9 @@ _GENERIC_PX4 = {
 _GENERIC_ARDUPILOT = {
     "offboard": "GUIDED",
     "guided": "GUIDED",
-    "hold": "LOITER",
+    # LOITER needs RC: without it the throttle reads 1000 and the copter sinks at 2.5 m/s to
+    # the ground (recorded on ArduCopter 4.7 SITL); BRAKE stops and holds with no pilot
+    "hold": "BRAKE",
     "loiter": "LOITER",
     "land": "LAND",
     "rtl": "RTL",

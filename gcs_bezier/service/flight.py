@@ -18,7 +18,7 @@ plan. The plan made before anything is armed starts from the *expected* airborne
 (measured ground position, ``takeoff_altitude`` up) and only proves that a plan exists; then
 GUIDED -> arm -> NAV_TAKEOFF (a vertical climb: preflight requires the drones to stand at least
 R apart horizontally) -> the transition and the mission are planned again from the MEASURED
-airborne states -> stream the start hold -> shared mission clock ... as above; hold = LOITER.
+airborne states -> stream the start hold -> shared mission clock ... as above; hold = BRAKE.
 
 No plan, no flight: nothing is armed unless every piece of the plan is certified. During the
 flight, a drone whose link goes silent or that leaves OFFBOARD by itself makes the whole fleet
@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 
 from ..frames import FleetFrame, FrameError
-from ..link import DroneLink, Flavor, LinkError
+from ..link import DroneLink, Flavor, LinkError, LinkTimeout
 from ..mission import Mission
 from ..plan import Plan, min_pair_distance
 from ..planner.fleet import plan_mission
@@ -66,6 +66,7 @@ from .plans import concat_plans, plan_between, plan_or_fail, sub_mission
 from .status import DroneRow, FleetStatus, StatusDisplay
 
 MIN_POSITION_TIMEOUT = 0.3  # wall s: a busy event loop must not look like a silent link
+PREARM_WAIT = 5.0  # wall s a ready drone may take to pass its arming checks
 MONITOR_PERIOD = 0.05  # wall s between checks of links, modes, geofence and separation
 # each flavor's timeout after which a vehicle stops by itself when setpoints stop coming
 SETPOINT_LOSS_PARAM = {Flavor.PX4: "COM_OF_LOSS_T", Flavor.ARDUPILOT: "GUID_TIMEOUT"}
@@ -279,6 +280,12 @@ class FlightService:
             except LinkError as exc:
                 a.set_stage(Stage.FAILED, "not ready")
                 return f"{a.id}: {exc}"
+            try:  # ArduCopter passes its arming checks ~1 s after its position appears
+                await a.link.wait_until(
+                    lambda s: s.prearm_ok is not False, PREARM_WAIT, "pre-arm checks"
+                )
+            except LinkTimeout:
+                pass  # preflight says so
             a.set_stage(Stage.READY, f"{a.link.flavor.value}, mode {a.link.state.mode}")
             return None
 
@@ -827,7 +834,7 @@ class FlightService:
                 raise FlightError(EXIT_ABORTED, f"{action} failed: " + "; ".join(errors))
 
     async def _hold_airborne(self) -> None:
-        """Before the stream: drones off the ground hold (LOITER), the others are disarmed."""
+        """Before the stream: drones off the ground hold (BRAKE), the others are disarmed."""
         live = [a for a in self.agents if a.link.alive]
         flying = [
             a
