@@ -35,7 +35,7 @@ from sitl_mock import MockFleet, free_port_block, min_separation
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "paper_ex2_five_drones.yaml"
 SPEED = 5.0
-FAST = dict(estimate_delay=0.2, spool_up=0.2)
+FAST = dict(estimate_delay=0.2, spool_up=0.2, model="ideal")
 ORIGIN = (47.397742, 8.545594, 488.0)
 # The mock tracks the setpoints' position + velocity + acceleration closely; what the ground
 # truth may lose against the certified separation R.

@@ -101,11 +101,12 @@ def test_link_cut_mid_flight_others_hold_lost_drone_failsafe() -> None:
                 v = fleet.vehicles[i]
                 assert v.armed and v.mode == "AUTO.LOITER"
                 assert result.drones[f"d{i + 1}"].stage == "holding"
-            # after the window the lost drone is heard again and is in its failsafe, not
-            # OFFBOARD: the service does not touch it
+            # after the window the lost drone is heard again and took its own failsafe
+            # (PX4 without RC: POSCTL, descend, land, disarm; the HEARTBEAT then reads
+            # OFFBOARD disarmed, as recorded): the service does not touch it
             await fleet.wait_for(lambda: fleet.now() > t_cut + 4.5 * SPEED, timeout=10.0 * SPEED)
             lost = fleet.vehicles[2]
-            assert lost.mode != "OFFBOARD"
+            assert (lost.armed and lost.mode == "POSCTL") or (lost.landed and not lost.armed)
             assert fleet.stats(2).get("silent_in", 0) > 0
             assert fleet.step_errors == 0
 
@@ -209,7 +210,7 @@ def test_ardupilot_guided_takeoff_then_plan_from_airborne_state(on_arrival: str)
                     assert row.down > -0.2
             for v in fleet.vehicles:
                 if on_arrival == "hold":
-                    assert v.armed and v.mode == "LOITER"
+                    assert v.armed and v.mode == "BRAKE"
                 else:
                     assert not v.armed
             assert fleet.step_errors == 0

@@ -92,12 +92,16 @@ def test_link_back_resume_replans_to_the_goals_and_arrives(flavor: str) -> None:
             fleet_cm = MockFleet(n, speed_factor=speed, base_port=port, origin=ORIGIN, **FAST)
         else:
             mission = ardupilot_mission(port, n).model_copy(update={"on_link_return": "resume"})
-            speed, hold = ARDUPILOT_SPEED, "LOITER"
+            speed, hold = ARDUPILOT_SPEED, "BRAKE"
             fleet_cm = ardupilot_fleet(n, port)
         lines: list[str] = []
         async with fleet_cm as fleet:
             if px4:
                 _slow_failsafe(fleet)
+                # without RC PX4's default loss action (POSCTL) descends and lands, as
+                # recorded; a drone meant to resume must hold: COM_OBL_RC_ACT 5 (Hold)
+                for v in fleet.vehicles:
+                    v.params["COM_OBL_RC_ACT"] = 5
             rec = fleet.record(rate=50)
             cfg = config(speed_factor=speed, link_loss_timeout=1.0)
             service = FlightService(mission, cfg, say=lines.append)
@@ -246,8 +250,9 @@ def test_geofence_flight_stays_inside() -> None:
 
 
 def test_drone_leaving_offboard_by_itself_holds_the_others() -> None:
-    """Another ground station (or the pilot's switch) puts d2 into POSCTL mid-flight: the
-    service never forces it back; the others hold; the operator is told."""
+    """Another ground station puts d2 into AUTO.LOITER (hold) mid-flight: the service never
+    forces it back; the others hold; the operator is told.  (POSCTL, the pilot's switch,
+    is not entered without RC on PX4, as recorded.)"""
 
     async def main() -> None:
         n = 3
@@ -258,16 +263,16 @@ def test_drone_leaving_offboard_by_itself_holds_the_others() -> None:
             service = FlightService(mission, config(), say=lines.append)
             flight = asyncio.create_task(service.run())
             await _when_following(service)
-            posctl = 3  # PX4 main mode 3 = POSCTL (DO_SET_MODE param2: the main mode number)
+            auto, loiter = 4, 3  # PX4 AUTO.LOITER: main mode 4, sub mode 3 (param2, param3)
             cmd = mavlink.MAVLink_command_long_message(
-                2, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, posctl, 0, 0, 0, 0, 0
+                2, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, auto, loiter, 0, 0, 0, 0
             )
             fleet.vehicles[1].handle(cmd, fleet.now())
             result = await flight
             assert result.status == EXIT_ABORTED
             assert "d2 left offboard" in result.reason and "not forced back" in result.reason
             assert any("left offboard" in line for line in lines)
-            assert fleet.vehicles[1].mode == "POSCTL"
+            assert fleet.vehicles[1].mode == "AUTO.LOITER"
             for i in (0, 2):
                 assert fleet.vehicles[i].mode == "AUTO.LOITER" and fleet.vehicles[i].armed
 
@@ -473,6 +478,9 @@ def test_a_stalled_ground_loop_is_not_a_lost_link() -> None:
             # 0.4 s wall is 2 sim s of stale setpoints: the drones really fall behind by more
             # than the default hold threshold, which is right but not what this test is about
             service = FlightService(mission, config(max_tracking_error=8.0), say=lines.append)
+            # 0.4 s wall is 2 sim s: longer than PX4's offboard loss (COM_OF_LOSS_T 1 s), as a
+            # stall would not be at real speed; the operating rule for real vehicles applies
+            _slow_failsafe(fleet)
             flight = asyncio.create_task(service.run())
             await _when_following(service)
             loop = asyncio.get_running_loop()

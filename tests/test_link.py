@@ -34,7 +34,7 @@ from sitl_mock import MockFleet, free_port_block
 
 M = mavlink
 ROOT = Path(__file__).resolve().parents[1]
-FAST = dict(estimate_delay=0.2, spool_up=0.2)
+FAST = dict(estimate_delay=0.2, spool_up=0.2, model="ideal")
 KEY = bytes(range(32))
 OTHER_KEY = bytes(range(1, 33))
 
@@ -117,7 +117,8 @@ def test_flavor_mode_encodings() -> None:
     assert mode_spec(Flavor.PX4, "land").command_params() == (1.0, 4.0, 6.0)
     assert mode_spec(Flavor.ARDUPILOT, "guided").command_params() == (1.0, 4.0, 0.0)
     assert mode_spec(Flavor.ARDUPILOT, "offboard").name == "GUIDED"
-    assert mode_spec(Flavor.ARDUPILOT, "hold").command_params()[1] == 5.0  # LOITER
+    # BRAKE: LOITER needs RC (without it ArduCopter sinks to the ground)
+    assert mode_spec(Flavor.ARDUPILOT, "hold").command_params()[1] == 17.0
     assert mode_spec(Flavor.ARDUPILOT, "land").matches(81, 9)
     assert decode_mode(Flavor.PX4, 157, 0x03040000) == "AUTO.LOITER"
     assert decode_mode(Flavor.PX4, 1, 6 << 16) == "OFFBOARD"
@@ -212,7 +213,7 @@ def test_px4_ready_offboard_arm_needs_stream_then_climbs() -> None:
                 res = await link.arm()
                 assert not res.ok and res.ack is not None
                 assert res.ack.name == "TEMPORARILY_REJECTED"
-                assert "offboard signal" in res.detail
+                assert "Resolve system health failures" in res.detail  # PX4 v1.16's text
                 await fleet.sleep(1.0)
                 assert not link.state.armed and not ap.armed
 

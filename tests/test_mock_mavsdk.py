@@ -151,7 +151,8 @@ def test_mavsdk_single_vehicle_flight() -> None:
                 assert list(found) == [1]
                 err = await mavsdk_flight(fleet, found[1], (5.0, 3.0, -4.0))
             assert err["final_error"] < 0.3, err
-            assert err["max_error"] < 0.6, err
+            # the fitted PX4 model lags like PX4 SIH (recorded: 0.9 m at 1.9 m/s, 0.32 s late)
+            assert err["max_error"] < 1.0, err
             truth = fleet.truth()[0]
             assert abs(truth.down) < 0.05
             assert math.hypot(truth.north - 5.0, truth.east - 3.0) < 0.5
