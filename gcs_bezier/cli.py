@@ -38,6 +38,9 @@ DEMO_TRACKING_TOLERANCE = 0.1
 DEMO_ARRIVAL_TOLERANCE = 0.5
 #: wall s: the demo gives up after this long
 DEMO_TIMEOUT = 120.0
+#: the demo's mock vehicle model: the ideal one until the service copes with the fitted
+#: PX4 model's lag (on it the five-drone example aborts: tracking error 1.54 m > 1.5 m)
+DEMO_MODEL = "ideal"
 
 EXIT_OK, EXIT_NO_PLAN, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
@@ -157,6 +160,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--mission",
         metavar="MISSION.yaml",
         help="mission to fly (default: examples/paper_ex2_five_drones.yaml of the source tree)",
+    )
+    d.add_argument(
+        "--model",
+        choices=("ideal", "px4", "ardupilot"),
+        default=DEMO_MODEL,
+        help="the mock's vehicle model: ideal tracking, or the controller fitted to real PX4 "
+        "or ArduCopter SITL flights (default: %(default)s)",
     )
     d.add_argument(
         "--plan-only",
@@ -625,7 +635,9 @@ def run_demo(out_dir: Path, mission_path: Path) -> int:
     return EXIT_OK if reread.ok else EXIT_NO_PLAN
 
 
-def fly_demo(out_dir: Path, mission_path: Path, speed_factor: float = DEMO_SPEED) -> int:
+def fly_demo(
+    out_dir: Path, mission_path: Path, speed_factor: float = DEMO_SPEED, model: str = DEMO_MODEL
+) -> int:
     """Fly ``mission_path`` against an in-process mock fleet; log, report and verdict."""
     import asyncio
 
@@ -664,15 +676,17 @@ def fly_demo(out_dir: Path, mission_path: Path, speed_factor: float = DEMO_SPEED
     origin = (float(o.lat), float(o.lon), float(o.alt))
     r = float(mission.limits.safety_distance)
     print(
-        f"demo: {n} mock vehicles on 127.0.0.1:{port}..{port + n - 1}, speed factor "
-        f"{speed_factor:g}; flying {_shown(mission_path)}",
+        f"demo: {n} mock vehicles ({model} model) on 127.0.0.1:{port}..{port + n - 1}, speed "
+        f"factor {speed_factor:g}; flying {_shown(mission_path)}",
         flush=True,
     )
 
     async def flight() -> tuple[Any, float | None, list[float | None]]:
         from sitl_mock import MockFleet
 
-        async with MockFleet(n, speed_factor=speed_factor, base_port=port, origin=origin) as fleet:
+        async with MockFleet(
+            n, speed_factor=speed_factor, base_port=port, origin=origin, model=model
+        ) as fleet:
             rec = fleet.record(rate=50)
             try:
                 result = await fly_mission(
@@ -749,7 +763,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     mission = Path(args.mission) if args.mission else DEMO_MISSION
     if args.plan_only:
         return run_demo(Path(args.out), mission)
-    return fly_demo(Path(args.out), mission, args.speed_factor)
+    return fly_demo(Path(args.out), mission, args.speed_factor, args.model)
 
 
 def cmd_report(args: argparse.Namespace) -> int:
