@@ -100,6 +100,8 @@ class ArduPilotBehaviour(Behaviour):
     rtl_mode = "RTL"
     set_mode_ack_id = M.MAVLINK_MSG_ID_SET_MODE  # ArduPilot acknowledges with the message id
     request_unknown_result = M.MAV_RESULT_FAILED
+    disarm_denied_result = M.MAV_RESULT_FAILED
+    disarm_text = "Disarming motors"
     checks_target_component = False  # recorded: a command to component 42 is ACKed
     default_rates = telemetry.ARDUPILOT_DEFAULT_RATES
     programs = {
@@ -208,13 +210,6 @@ class ArduPilotBehaviour(Behaviour):
         self._touchdown = None
         self._land_complete = None
         ap.do_arm(now, "Arming motors", out)
-        return M.MAV_RESULT_ACCEPTED
-
-    def disarm(self, force: bool, now: float, out: list) -> int:
-        if not force and not self.ap.physics.on_ground:
-            out.append(statustext(SEV_CRIT, "Disarming denied: not landed"))
-            return M.MAV_RESULT_FAILED
-        self.ap.do_disarm("Disarming motors", out)
         return M.MAV_RESULT_ACCEPTED
 
     def on_disarm(self) -> None:

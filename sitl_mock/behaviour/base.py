@@ -74,6 +74,8 @@ class Behaviour:
     request_unknown_result = M.MAV_RESULT_DENIED
     checks_target_component = True  # messages for another component are ignored
     mode_ack_count = 1  # COMMAND_ACKs sent for one DO_SET_MODE
+    disarm_denied_result = M.MAV_RESULT_FAILED  # a disarm refused in the air
+    disarm_text = "Disarming motors"
     default_rates: dict[int, float] = {}
     programs: dict[str, Program] = {}
 
@@ -139,8 +141,12 @@ class Behaviour:
         raise NotImplementedError
 
     def disarm(self, force: bool, now: float, out: list) -> int:
-        """Disarm request of an armed vehicle; returns the MAV_RESULT."""
-        raise NotImplementedError
+        """Disarm request of an armed vehicle: refused in the air unless forced."""
+        if not force and not self.ap.physics.on_ground:
+            out.append(statustext(M.MAV_SEVERITY_CRITICAL, "Disarming denied: not landed"))
+            return self.disarm_denied_result
+        self.ap.do_disarm(self.disarm_text, out)
+        return M.MAV_RESULT_ACCEPTED
 
     def switch(self, name: str, now: float, out: list) -> int:
         """Commanded change to a named mode; returns the MAV_RESULT."""

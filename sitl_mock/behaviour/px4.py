@@ -103,6 +103,8 @@ class PX4Behaviour(Behaviour):
     rtl_mode = "AUTO.RTL"
     set_mode_ack_id = M.MAV_CMD_DO_SET_MODE  # PX4 acknowledges SET_MODE as DO_SET_MODE
     request_unknown_result = M.MAV_RESULT_DENIED
+    disarm_denied_result = M.MAV_RESULT_TEMPORARILY_REJECTED
+    disarm_text = "Disarmed by external command"
     mode_ack_count = 2  # recorded: PX4 v1.16 ACKs every DO_SET_MODE twice
     default_rates = telemetry.PX4_DEFAULT_RATES
     programs = {
@@ -160,13 +162,6 @@ class PX4Behaviour(Behaviour):
         self._touchdown = None
         self._landed_detected = None
         ap.do_arm(now, "Armed by external command" + EVENT_END, out)
-        return M.MAV_RESULT_ACCEPTED
-
-    def disarm(self, force: bool, now: float, out: list) -> int:
-        if not force and not self.ap.physics.on_ground:
-            out.append(statustext(SEV_CRIT, "Disarming denied: not landed"))
-            return M.MAV_RESULT_TEMPORARILY_REJECTED
-        self.ap.do_disarm("Disarmed by external command", out)
         return M.MAV_RESULT_ACCEPTED
 
     def on_disarm(self) -> None:

@@ -18,7 +18,7 @@ import math
 from collections.abc import Mapping
 
 from sitl_mock.model.disturbance import Wind
-from sitl_mock.model.ideal import GRAVITY, NAN, Target, wrap_pi
+from sitl_mock.model.ideal import GRAVITY, NAN, Target, thrust_attitude, wrap_pi
 
 __all__ = ["Airframe", "GRAVITY", "NAN", "Target", "fin", "param"]
 
@@ -182,18 +182,7 @@ class Airframe:
     # -- outputs ---------------------------------------------------------------------------
     def attitude(self) -> tuple[float, float, float]:
         """(roll, pitch, yaw) in rad of a body whose thrust axis opposes g - a."""
-        ax, ay, az = self.acc_cmd
-        zx, zy, zz = -ax, -ay, GRAVITY - az
-        n = math.sqrt(zx * zx + zy * zy + zz * zz)
-        if n < 1e-9:
-            return 0.0, 0.0, self.yaw
-        c = math.cos(self.yaw)
-        s = math.sin(self.yaw)
-        hx = c * zx + s * zy
-        hy = -s * zx + c * zy
-        roll = math.asin(max(-1.0, min(1.0, -hy / n)))
-        pitch = math.atan2(hx, zz)
-        return roll, pitch, self.yaw
+        return thrust_attitude(self.acc_cmd, self.yaw)
 
     def state(self) -> tuple[float, float, float, float, float, float]:
         """TRUE (north, east, down, vn, ve, vd) in the local frame."""

@@ -86,6 +86,24 @@ class Target:
     accel_z: float = INF
 
 
+def thrust_attitude(
+    acc_cmd: tuple[float, float, float], yaw: float
+) -> tuple[float, float, float]:
+    """(roll, pitch, yaw) in rad of a body whose thrust axis opposes g - a (NED), ZYX."""
+    ax, ay, az = acc_cmd
+    zx, zy, zz = -ax, -ay, GRAVITY - az
+    n = math.sqrt(zx * zx + zy * zy + zz * zz)
+    if n < 1e-9:
+        return 0.0, 0.0, yaw
+    c = math.cos(yaw)
+    s = math.sin(yaw)
+    hx = c * zx + s * zy
+    hy = -s * zx + c * zy
+    roll = math.asin(max(-1.0, min(1.0, -hy / n)))
+    pitch = math.atan2(hx, zz)
+    return roll, pitch, yaw
+
+
 def _fin(x: float) -> bool:
     return x == x and x not in (INF, -INF)
 
@@ -251,18 +269,7 @@ class Quadrotor:
     # -- outputs ---------------------------------------------------------------------------
     def attitude(self) -> tuple[float, float, float]:
         """(roll, pitch, yaw) in rad of a body whose thrust axis opposes g - a_cmd."""
-        ax, ay, az = self.acc_cmd
-        zx, zy, zz = -ax, -ay, GRAVITY - az
-        n = math.sqrt(zx * zx + zy * zy + zz * zz)
-        if n < 1e-9:
-            return 0.0, 0.0, self.yaw
-        c = math.cos(self.yaw)
-        s = math.sin(self.yaw)
-        hx = c * zx + s * zy
-        hy = -s * zx + c * zy
-        roll = math.asin(max(-1.0, min(1.0, -hy / n)))
-        pitch = math.atan2(hx, zz)
-        return roll, pitch, self.yaw
+        return thrust_attitude(self.acc_cmd, self.yaw)
 
     def state(self) -> tuple[float, float, float, float, float, float]:
         """(north, east, down, vn, ve, vd) in the local frame."""
