@@ -21,6 +21,17 @@ and back (inverse), with ``x = north / R``, ``y = east / R``, ``c = sqrt(x^2 + y
 Distances and bearings from the reference are exact on the sphere. The vertical is separate:
 ``down = alt0 - alt`` (the frame is flat; both this module and PX4 ignore the curvature).
 
+**ArduPilot's conversion.** ArduPilot turns lat/lon offsets into metres its own way
+(``Location::get_distance_NE`` / ``offset`` in ``AP_Common/Location.cpp``), flat, on
+``RADIUS_OF_EARTH = 6378100 m``, with the longitude scaled at the middle latitude::
+
+    north = (phi - phi0) * s        east = (lambda - lambda0) * s * max(cos(phi_mid), 0.01)
+
+with ``s = pi / 180 * 6378100`` metres per degree (LOCATION_SCALING_FACTOR, as a float) and
+``phi_mid = (phi + phi0) / 2``. A drone's local frame is converted with its own autopilot's
+way (``projection="ardupilot"``): PX4's on an ArduPilot vehicle is off by about 1.1 mm per
+metre from its origin (0.55 m at 500 m).
+
 **Frames.** The *fleet frame* is local NED about the mission origin; every plan is in it. Each
 drone flies in its own local NED frame about its own origin (where its estimator started). A
 position is converted exactly, point by point, through geodetic coordinates (fleet
@@ -49,13 +60,21 @@ __all__ = [
     "FleetFrame",
     "FrameError",
     "Geodetic",
+    "PROJECTIONS",
     "geodetic_to_ned",
     "ned_to_geodetic",
     "project",
+    "project_ardupilot",
     "reproject",
+    "reproject_ardupilot",
 ]
 
 EARTH_RADIUS = 6371000.0  # m, CONSTANTS_RADIUS_OF_EARTH in PX4
+#: m per degree of latitude in ArduPilot: LOCATION_SCALING_FACTOR (m per 1e-7 deg, a float)
+ARDUPILOT_M_PER_DEG = 0.011131884530186653 * 1e7
+#: degrees per m in ArduPilot: LOCATION_SCALING_FACTOR_INV (1e-7 deg per m, a float)
+ARDUPILOT_DEG_PER_M = 89.83204650878906 * 1e-7
+PROJECTIONS = ("px4", "ardupilot")
 
 ArrayLike: TypeAlias = np.ndarray | float | Sequence[float] | Sequence[Sequence[float]]
 
@@ -120,23 +139,55 @@ def reproject(
     return np.degrees(phi), lon
 
 
+def project_ardupilot(
+    ref_lat: float, ref_lon: float, lat: ArrayLike, lon: ArrayLike
+) -> tuple[np.ndarray, np.ndarray]:
+    """Geodetic (deg) -> ``(north, east)`` metres about the reference, ArduPilot's way
+    (``Location::get_distance_NE``; longitude difference wrapped to +-180 deg)."""
+    lat = np.asarray(lat, dtype=float)
+    dlon = (np.asarray(lon, dtype=float) - ref_lon + 180.0) % 360.0 - 180.0
+    scale = np.maximum(np.cos(np.radians((lat + ref_lat) / 2.0)), 0.01)
+    return (lat - ref_lat) * ARDUPILOT_M_PER_DEG, dlon * ARDUPILOT_M_PER_DEG * scale
+
+
+def reproject_ardupilot(
+    ref_lat: float, ref_lon: float, north: ArrayLike, east: ArrayLike
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(north, east)`` metres about the reference -> geodetic (deg), ArduPilot's way
+    (``Location::offset``: the longitude scale at ``ref + dlat / 2``)."""
+    dlat = np.asarray(north, dtype=float) * ARDUPILOT_DEG_PER_M
+    scale = np.maximum(np.cos(np.radians(ref_lat + dlat / 2.0)), 0.01)
+    dlon = np.asarray(east, dtype=float) * ARDUPILOT_DEG_PER_M / scale
+    return ref_lat + dlat, (ref_lon + dlon + 180.0) % 360.0 - 180.0
+
+
+def _projection(kind: str):  # noqa: ANN202 - one of two (project, reproject) pairs
+    if kind == "px4":
+        return project, reproject
+    if kind == "ardupilot":
+        return project_ardupilot, reproject_ardupilot
+    raise ValueError(f"projection must be one of {', '.join(PROJECTIONS)}, got {kind!r}")
+
+
 def geodetic_to_ned(
-    origin: OriginLike, lat: ArrayLike, lon: ArrayLike, alt: ArrayLike
+    origin: OriginLike, lat: ArrayLike, lon: ArrayLike, alt: ArrayLike, projection: str = "px4"
 ) -> np.ndarray:
-    """Geodetic points -> NED metres about ``origin`` (lat, lon, alt), shape ``(..., 3)``."""
+    """Geodetic points -> NED metres about ``origin`` (lat, lon, alt), shape ``(..., 3)``,
+    converted PX4's way or ArduPilot's (``projection``)."""
     o = _origin(origin)
-    north, east = project(o.lat, o.lon, lat, lon)
+    north, east = _projection(projection)[0](o.lat, o.lon, lat, lon)
     down = o.alt - np.asarray(alt, dtype=float)
     return np.stack(np.broadcast_arrays(north, east, down), axis=-1)
 
 
 def ned_to_geodetic(
-    origin: OriginLike, ned: ArrayLike
+    origin: OriginLike, ned: ArrayLike, projection: str = "px4"
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """NED metres ``(..., 3)`` about ``origin`` -> ``(lat, lon, alt)`` arrays of shape ``...``."""
+    """NED metres ``(..., 3)`` about ``origin`` -> ``(lat, lon, alt)`` arrays of shape ``...``,
+    PX4's way or ArduPilot's (``projection``)."""
     o = _origin(origin)
     p = _ned(ned)
-    lat, lon = reproject(o.lat, o.lon, p[..., 0], p[..., 1])
+    lat, lon = _projection(projection)[1](o.lat, o.lon, p[..., 0], p[..., 1])
     return lat, lon, o.alt - p[..., 2]
 
 
@@ -175,8 +226,11 @@ class FleetFrame:
         o = _origin(drone_origin)
         return self.to_ned(o.lat, o.lon, o.alt)
 
-    def to_drone_local(self, fleet_ned: ArrayLike, drone_origin: OriginLike | None) -> np.ndarray:
-        """Fleet-frame positions ``(..., 3)`` -> the drone's local NED (exact, via geodetic).
+    def to_drone_local(
+        self, fleet_ned: ArrayLike, drone_origin: OriginLike | None, projection: str = "px4"
+    ) -> np.ndarray:
+        """Fleet-frame positions ``(..., 3)`` -> the drone's local NED (exact, via geodetic),
+        converted the way the drone's autopilot converts (``projection``: "px4" | "ardupilot").
 
         ``~= fleet_ned - offset_of(drone_origin)``, up to the convergence rotation (module
         docstring) times the distance from the drone's origin. Positions only: velocities and
@@ -184,12 +238,14 @@ class FleetFrame:
         """
         o = _origin(drone_origin)
         lat, lon, alt = self.to_geodetic(fleet_ned)
-        return geodetic_to_ned(o, lat, lon, alt)
+        return geodetic_to_ned(o, lat, lon, alt, projection)
 
-    def to_fleet(self, local_ned: ArrayLike, drone_origin: OriginLike | None) -> np.ndarray:
+    def to_fleet(
+        self, local_ned: ArrayLike, drone_origin: OriginLike | None, projection: str = "px4"
+    ) -> np.ndarray:
         """The drone's local NED positions ``(..., 3)`` -> fleet frame (inverse of the above)."""
         o = _origin(drone_origin)
-        lat, lon, alt = ned_to_geodetic(o, local_ned)
+        lat, lon, alt = ned_to_geodetic(o, local_ned, projection)
         return self.to_ned(lat, lon, alt)
 
     def check_origin(self, drone_origin: OriginLike | None, max_distance: float) -> np.ndarray:

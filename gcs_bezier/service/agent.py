@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from ..frames import FleetFrame
-from ..link import DroneLink
+from ..link import DroneLink, Flavor
 from .config import Say, Stage
 from .log import FlightLog
 
@@ -40,6 +40,11 @@ class DroneAgent:
         self._log.write("state", self.id, stage=stage.value, detail=detail)
 
     @property
+    def projection(self) -> str:
+        """How the drone's autopilot converts lat/lon to its local frame ("px4" | "ardupilot")."""
+        return "ardupilot" if self.link.flavor is Flavor.ARDUPILOT else "px4"
+
+    @property
     def commandable(self) -> bool:
         """Heard, not lost, not taken over: the service may still command it (hold, land)."""
         return self.link.alive and self.stage is not Stage.LOST and not self.hands_off
@@ -62,4 +67,4 @@ class DroneAgent:
         pos = self.link.state.position
         if pos is None or self.origin is None:
             return None
-        return frame.to_fleet(pos, self.origin)
+        return frame.to_fleet(pos, self.origin, self.projection)

@@ -516,7 +516,7 @@ class FlightService:
         """SetpointStream callback: fleet frame -> the drone's local NED, one setpoint."""
         assert self.frame is not None
         a = self.agents_by_id[drone]
-        local = self.frame.to_drone_local(pos, a.origin)
+        local = self.frame.to_drone_local(pos, a.origin, a.projection)
         a.link.send_setpoint_local_ned(a.link.boot_ms(), local, vel, acc)
         self.log.write("setpoint", drone, t_plan=t, fleet=pos, local=local, vel=vel, acc=acc)
         if a.stage is Stage.FOLLOWING:
