@@ -229,6 +229,12 @@ def _add_fly_parser(sub: Any) -> None:
     )
     f.add_argument("mission", metavar="MISSION.yaml", help="mission file (with origin and links)")
     f.add_argument("--dry-run", action="store_true", help="connect, check and plan; arm nothing")
+    f.add_argument(
+        "--lag-compensation",
+        action="store_true",
+        help="send each drone's setpoints ahead of the mission clock by its autopilot's "
+        "recorded lag (PX4 0.30 s horizontal, 0.15 s vertical; ArduPilot none)",
+    )
     f.add_argument("--log", metavar="DIR", help="write the JSON-lines flight log into DIR")
     f.add_argument(
         "--speed-factor",
@@ -327,6 +333,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
         log_dir=args.log,
         signing_key=key,
         allow_unsigned=allow_unsigned,
+        lag_compensation=args.lag_compensation,
     )
     try:
         result = asyncio.run(fly_mission(mission, config, handle_signals=True, status=True))

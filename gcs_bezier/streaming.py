@@ -34,7 +34,7 @@ import logging
 import math
 import time
 from collections import deque
-from collections.abc import Awaitable, Callable, Sequence
+from collections.abc import Awaitable, Callable, Mapping, Sequence
 from dataclasses import dataclass
 from enum import StrEnum
 from typing import Protocol
@@ -60,6 +60,7 @@ log = logging.getLogger(__name__)
 
 DEFAULT_RATE_HZ = 20.0
 MAX_RATE_HZ = 100.0
+MAX_LEAD = 2.0  # s: a setpoint lead beyond this is no lag compensation
 
 SendFn = Callable[[str, float | None, np.ndarray, np.ndarray, np.ndarray], Awaitable[None] | None]
 
@@ -208,6 +209,11 @@ class SetpointStream:
     time after the last one sent, for every drone alike, so that nobody is sent racing after a
     plan that moved on without them. :meth:`mission_time` of an instant before or during a
     stall still gives the mission time of that instant.
+
+    ``lead``: per drone, (horizontal, vertical) seconds of plan time by which its setpoints
+    run ahead of the mission clock, so that a vehicle that follows its setpoints that late
+    flies the plan on time (a lag compensation); the ``t_plan`` passed to ``send`` stays the
+    mission time of the tick.
     """
 
     def __init__(
@@ -221,6 +227,7 @@ class SetpointStream:
         clock: Clock | None = None,
         history: int = 65536,
         slip_on_stall: bool = False,
+        lead: Mapping[str, tuple[float, float]] | None = None,
     ) -> None:
         if not (math.isfinite(rate_hz) and 0.0 < rate_hz <= MAX_RATE_HZ):
             raise ValueError(f"rate_hz must be in (0, {MAX_RATE_HZ:g}], got {rate_hz}")
@@ -239,6 +246,7 @@ class SetpointStream:
         trajectories = [plan.trajectory(d) for d in ids]  # KeyError for a drone not in it
         self._sampler = _FleetSampler(trajectories)
         self._index = {d: i for i, d in enumerate(ids)}
+        self._lead = self._lead_groups(lead or {})
         self._t_first = {d: tr.t_start for d, tr in zip(ids, trajectories, strict=True)}
         self._t_last = {d: tr.t_end for d, tr in zip(ids, trajectories, strict=True)}
         self._start_hold = {
@@ -265,6 +273,33 @@ class SetpointStream:
         self._recent: dict[str, deque[float]] = {d: deque() for d in ids}
         self._lateness = _Series(history)
         self._lateness_last = _Series(history)
+
+    def _lead_groups(
+        self, lead: Mapping[str, tuple[float, float]]
+    ) -> list[tuple[float, float, np.ndarray]]:
+        groups: dict[tuple[float, float], list[int]] = {}
+        for d, (horizontal, vertical) in lead.items():
+            if not all(math.isfinite(x) and 0.0 <= x <= MAX_LEAD for x in (horizontal, vertical)):
+                raise ValueError(f"lead of {d} must be in [0, {MAX_LEAD:g}] s, got {lead[d]}")
+            if horizontal or vertical:
+                groups.setdefault((float(horizontal), float(vertical)), []).append(self._index[d])
+        return [(h, v, np.array(rows)) for (h, v), rows in groups.items()]
+
+    def _sample(self, t: float | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The plan at mission time ``t``, each drone's axes at ``t`` plus its lead."""
+        if t is None:
+            return self._sampler.sample(-math.inf)
+        pos, vel, acc = self._sampler.sample(t)
+        vertical = self._sampler.dims == 3
+        for horizontal_lead, vertical_lead, rows in self._lead:
+            for lead, cols in ((horizontal_lead, slice(0, 2)), (vertical_lead, slice(2, 3))):
+                if lead == 0.0 or (cols.start == 2 and not vertical):
+                    continue
+                p, v, a = self._sampler.sample(t + lead)
+                pos[rows, cols] = p[rows, cols]
+                vel[rows, cols] = v[rows, cols]
+                acc[rows, cols] = a[rows, cols]
+        return pos, vel, acc
 
     # -- mission clock -----------------------------------------------------------------------
     @property
@@ -484,7 +519,7 @@ class SetpointStream:
             self._paused_at = None
             self._resume_pending = False
         t = self._tick_time(deadline)
-        pos, vel, acc = self._sampler.sample(-math.inf if t is None else t)
+        pos, vel, acc = self._sample(t)
         for d, held in self._frozen.items():
             i = self._index[d]
             pos[i] = held

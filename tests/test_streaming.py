@@ -425,3 +425,32 @@ def test_send_may_modify_its_arrays() -> None:
         np.testing.assert_allclose(p, tr.position(t), atol=1e-12)
     for _, p in got[10:]:
         np.testing.assert_allclose(p, tr.position(0.9), atol=1e-12)
+
+
+def test_lead_sends_each_axis_of_the_plan_ahead_and_stops_at_its_end() -> None:
+    """Lag compensation: drone a's horizontal setpoints are the plan 0.3 s ahead, its vertical
+    ones 0.15 s ahead, t_plan stays the mission time; drone b (no lead) is the plan itself;
+    past the end the led setpoints are the end at rest."""
+    plan = hand_plan()
+    clock = FakeClock()
+    rec = Recorder(clock)
+    stream = SetpointStream(
+        plan, rec, rate_hz=20.0, clock=clock, lead={"a": (0.3, 0.15), "b": (0.0, 0.0)}
+    )
+    stream.start()
+    run(stream, until=EPOCH + 6.0)
+    ta, tb = plan.trajectory("a"), plan.trajectory("b")
+    sent = rec.of("a")
+    assert len(sent) > 100
+    for t, p, v, a, _at in sent:
+        assert t is not None
+        ahead = t + 0.3  # past the end: the end at rest (Trajectory.sample semantics)
+        assert np.allclose(p[:2], ta.position(ahead)[:2])
+        assert np.allclose(p[2], ta.position(t + 0.15)[2])
+        assert np.allclose(v[:2], ta.velocity(ahead)[:2])
+        assert np.allclose(a[:2], ta.acceleration(ahead)[:2])
+        assert np.allclose(v[2], ta.velocity(t + 0.15)[2])
+    for t, p, v, _a, _at in rec.of("b"):
+        assert np.allclose(p, tb.position(t)) and np.allclose(v, tb.velocity(t))
+    with pytest.raises(ValueError, match="lead of a"):
+        SetpointStream(plan, rec, clock=clock, lead={"a": (-0.1, 0.0)})

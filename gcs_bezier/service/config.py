@@ -97,6 +97,7 @@ class FlightConfig:
     ground_system_id: int = 255
     signing_key: bytes | None = None  # 32-byte MAVLink 2 signing key (None: no signing)
     allow_unsigned: bool = False  # with a key: accept unsigned messages too
+    lag_compensation: bool = False  # send setpoints ahead by the flavor's lag (service/lag.py)
 
     def __post_init__(self) -> None:
         if self.on_arrival not in (None, "hold", "land"):

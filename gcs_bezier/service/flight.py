@@ -61,6 +61,7 @@ from .config import (
     Say,
     Stage,
 )
+from .lag import setpoint_lead
 from .log import FlightLog
 from .plans import concat_plans, plan_between, plan_or_fail, sub_mission
 from .status import DroneRow, FleetStatus, StatusDisplay
@@ -621,6 +622,11 @@ class FlightService:
             drones=[a.id for a in self.agents],
             time_scale=cfg.speed_factor,
             slip_on_stall=True,  # a stalled ground must not send the fleet racing after its plan
+            lead=(
+                {a.id: setpoint_lead(a.link.flavor) for a in self.agents}
+                if cfg.lag_compensation
+                else None
+            ),
         )
         self._stream_task = asyncio.create_task(self.stream.run(), name="setpoints")
         return self.stream
