@@ -224,6 +224,7 @@ def _add_fly_parser(sub: Any) -> None:
             "mission itself, then arm and stream setpoints until every drone has arrived. "
             "Exit 0 when done; 1 no certified plan (nothing armed); 2 bad input; 3 a drone not "
             "ready or failing preflight (nothing armed); 4 aborted in flight (the fleet holds); "
+            "5 flown, but a drone settled farther than 0.5 m from its goal (not arrived); "
             "130 interrupted (the fleet holds)."
         ),
     )

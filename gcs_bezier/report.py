@@ -16,8 +16,9 @@ What is measured comes from the log alone (every setpoint sent and every message
   drones have telemetry); per instant the smallest distance over all pairs.
 * **Tracking error.** Measured position minus the plan at the same mission time, while
   following (``0 <= t <= plan end``).
-* **Arrival error.** The last measured position before the drone left the ``arrived`` stage
-  (the service settles there, then holds or lands) minus the goal (the plan's end point).
+* **Arrival error.** The last measured position before the drone's ``settling at goal``
+  stage ended (then the service says arrived or not, and holds or lands) minus the goal (the
+  plan's end point).
 
 The safety distance R is not part of the plan: it is read from ``DIR/mission.yaml`` (written by
 ``gcs-bezier demo``), from a mission file given with ``--mission``, or from the log's summary.
@@ -391,14 +392,17 @@ def _analyse(d: Path, rows: list[dict[str, Any]], mission_path: str | None) -> F
 def _arrival(
     rows: list[dict[str, Any]], drone: str, t_wall: np.ndarray, pos: np.ndarray, goal: np.ndarray
 ) -> float | None:
-    """Measured position when the drone left ``arrived`` (after settling) minus the goal."""
+    """Measured position when the drone's settling at its goal ended minus the goal (logs
+    before the settling stage: when it left ``arrived``)."""
     states = [
         (r["t"], r.get("stage")) for r in rows if r["kind"] == "state" and r.get("drone") == drone
     ]
-    arrived = [t for t, s in states if s == "arrived"]
+    settling = "settling at goal"
+    stage = settling if any(s == settling for _t, s in states) else "arrived"
+    arrived = [t for t, s in states if s == stage]
     if not arrived:
         return None
-    after = [t for t, s in states if t > arrived[0] and s != "arrived"]
+    after = [t for t, s in states if t > arrived[0] and s != stage]
     t_end = after[0] if after else float(t_wall[-1]) + 1.0
     k = int(np.searchsorted(t_wall, t_end)) - 1
     if k < 0 or t_wall[k] < arrived[0]:

@@ -22,6 +22,7 @@ from gcs_bezier.service import (
     EXIT_ABORTED,
     EXIT_INTERRUPTED,
     EXIT_NO_PLAN,
+    EXIT_NOT_ARRIVED,
     EXIT_NOT_READY,
     EXIT_OK,
     EXIT_USAGE,
@@ -326,5 +327,33 @@ def test_link_loss_of_one_drone_others_hold() -> None:
                 v = fleet.vehicles[i]
                 assert v.armed and v.mode == "AUTO.LOITER"
                 assert result.drones[f"d{i + 1}"].stage == "holding"
+
+    run(main())
+
+
+def test_a_drone_that_settles_away_from_its_goal_is_not_arrived(tmp_path: Path) -> None:
+    """'Arrived' means within arrival_tolerance of the goal after settling, measured before
+    any landing: with a tolerance no drone can meet, the plan is flown to its end, every drone
+    is reported 'not arrived' with its distance, the fleet still holds (on_arrival) and the
+    exit status is 5, not 0."""
+
+    async def main() -> None:
+        n = 2
+        port = free_port_block(n)
+        mission = parse_mission(example_data(port, n))
+        lines: list[str] = []
+        async with MockFleet(n, speed_factor=SPEED, base_port=port, origin=ORIGIN, **FAST) as fleet:
+            result = await fly_mission(
+                mission, config(arrival_tolerance=1e-6), say=lines.append
+            )
+            assert result.status == EXIT_NOT_ARRIVED, result.reason
+            assert result.reason.startswith("not arrived") and "d1" in result.reason
+            for d in mission.drones:
+                s = result.drones[d.id]
+                assert s.arrival_error is not None and 1e-6 < s.arrival_error < 0.5
+                assert s.stage == "holding"  # the policy applied; not "done"
+                assert any(f"{d.id}: not arrived" in line for line in lines)
+            for v in fleet.vehicles:
+                assert v.armed and v.mode == "AUTO.LOITER"
 
     run(main())

@@ -18,6 +18,7 @@ __all__ = [
     "EXIT_ABORTED",
     "EXIT_INTERRUPTED",
     "EXIT_NOT_READY",
+    "EXIT_NOT_ARRIVED",
     "EXIT_NO_PLAN",
     "EXIT_OK",
     "EXIT_USAGE",
@@ -30,6 +31,7 @@ __all__ = [
 ]
 
 EXIT_OK, EXIT_NO_PLAN, EXIT_USAGE, EXIT_NOT_READY, EXIT_ABORTED = 0, 1, 2, 3, 4
+EXIT_NOT_ARRIVED = 5  # the flight ended, but a drone settled farther than arrival_tolerance
 EXIT_INTERRUPTED = 130
 
 Say = Callable[[str], None]
@@ -46,7 +48,9 @@ class Stage(StrEnum):
     OFFBOARD = "offboard"
     ARMED = "armed"
     FOLLOWING = "following"
+    SETTLING = "settling at goal"
     ARRIVED = "arrived"
+    NOT_ARRIVED = "not arrived"
     HOLDING = "holding"
     LANDING = "landing"
     GUIDED = "guided"
@@ -86,6 +90,7 @@ class FlightConfig:
     link_return_timeout: float = 30.0  # sim s to wait for a lost link (resume / land policy)
     start_hold: float = 1.0  # sim s of start-hold setpoints before OFFBOARD and arming
     settle_time: float = 2.0  # sim s holding the goal before arrival errors are measured
+    arrival_tolerance: float = 0.5  # m: farther from its goal after settling is "not arrived"
     abort_hold_time: float = 0.5  # sim s of frozen setpoints before the autopilot hold mode
     max_start_speed: float = 0.5  # m/s: a drone must be at rest to be planned from
     min_battery: float = 20.0  # % (when the drone reports it)
@@ -110,7 +115,7 @@ class FlightConfig:
             )
         if not (self.speed_factor > 0 and math.isfinite(self.speed_factor)):
             raise ValueError(f"speed factor must be > 0, got {self.speed_factor}")
-        for name in ("takeoff_altitude", "rate_hz", "max_tracking_error"):
+        for name in ("takeoff_altitude", "rate_hz", "max_tracking_error", "arrival_tolerance"):
             value = getattr(self, name)
             if value is not None and not (value > 0 and math.isfinite(value)):
                 raise ValueError(f"{name} must be > 0, got {value}")

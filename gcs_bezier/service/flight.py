@@ -51,6 +51,7 @@ from .config import (
     EXIT_ABORTED,
     EXIT_INTERRUPTED,
     EXIT_NO_PLAN,
+    EXIT_NOT_ARRIVED,
     EXIT_NOT_READY,
     EXIT_OK,
     EXIT_USAGE,
@@ -661,12 +662,19 @@ class FlightService:
                 if not await self._after_abort():
                     raise FlightError(self._abort_status, self._abort_reason)
             self._monitoring = False
+            far = self._not_arrived()
             if cfg.on_arrival == "land":
                 errors = await self._land_all()
                 if errors:
                     raise FlightError(EXIT_ABORTED, "landing: " + "; ".join(errors))
             else:
                 await self._hold_all("arrived")
+            if far:
+                raise FlightError(
+                    EXIT_NOT_ARRIVED,
+                    f"not arrived (farther than {cfg.arrival_tolerance:g} m from the goal after "
+                    f"settling): {', '.join(far)}",
+                )
         finally:
             self._monitoring = False
             monitor.cancel()
@@ -688,7 +696,7 @@ class FlightService:
             await self._sleep_sim(0.1)
         if not self._abort.is_set():
             for a in self.agents:
-                a.set_stage(Stage.ARRIVED)
+                a.set_stage(Stage.SETTLING)
             if not await self._sleep_sim(self.config.settle_time):
                 self._measure_arrival()
         return not self._abort.is_set()
@@ -918,7 +926,8 @@ class FlightService:
             ok = not isinstance(r, BaseException) and r.ok
             if ok:
                 if a.stage is not Stage.FAILED:
-                    a.set_stage(Stage.HOLDING if why != "arrived" else Stage.DONE, "hold mode")
+                    done = why == "arrived" and a.stage is not Stage.NOT_ARRIVED
+                    a.set_stage(Stage.DONE if done else Stage.HOLDING, "hold mode")
             else:
                 a.set_stage(Stage.FAILED, f"hold mode not confirmed: {r}")
         self.stream.stop()
@@ -951,11 +960,26 @@ class FlightService:
         return errors
 
     def _measure_arrival(self) -> None:
+        """After settling: "arrived" within ``arrival_tolerance`` of the goal, measured
+        before any landing starts; "not arrived" otherwise (or without a position)."""
         assert self.frame is not None
+        tol = self.config.arrival_tolerance
         for a in self.agents:
             meas = a.fleet_position(self.frame)
             if meas is not None:
                 a.arrival_error = float(np.linalg.norm(meas - np.asarray(a.drone.goal.position)))
+            if a.arrival_error is not None and a.arrival_error <= tol:
+                a.set_stage(Stage.ARRIVED, f"{a.arrival_error:.2f} m from its goal")
+            else:
+                far = "no position" if a.arrival_error is None else f"{a.arrival_error:.2f} m"
+                a.set_stage(Stage.NOT_ARRIVED, f"{far} from its goal > {tol:g} m")
+
+    def _not_arrived(self) -> list[str]:
+        return [
+            f"{a.id} {a.arrival_error:.2f} m" if a.arrival_error is not None else a.id
+            for a in self.agents
+            if a.stage is Stage.NOT_ARRIVED
+        ]
 
 
 # ------------------------------------------------------------------------------- entry
