@@ -278,11 +278,19 @@ def test_concat_plans_is_continuous() -> None:
         )
 
 
-async def _when_following(service: FlightService) -> None:
-    """Until the mission clock has started and some plan time has passed."""
+async def _when_following(service: FlightService, flight: asyncio.Task | None = None) -> None:
+    """Until the mission clock has started and some plan time has passed (an AssertionError
+    with the flight's result if ``flight`` ends before that)."""
+
+    def ended() -> None:
+        if flight is not None and flight.done():
+            raise AssertionError(f"the flight ended before following: {flight.result()}")
+
     while service.stream is None or service.stream.mission_time() is None:
+        ended()
         await asyncio.sleep(0.01)
     while (service.stream.mission_time() or 0.0) < 2.0:
+        ended()
         await asyncio.sleep(0.01)
 
 

@@ -126,7 +126,7 @@ def test_link_cut_under_loss_and_latency_no_crash() -> None:
         ) as fleet:
             service = FlightService(mission, config(link_loss_timeout=1.0), say=lambda s: None)
             flight = asyncio.create_task(service.run())
-            await _when_following(service)
+            await _when_following(service, flight)
             fleet.faults(0).outage(fleet.now(), fleet.now() + 60.0 * SPEED)
             result = await flight
             assert result.status == EXIT_ABORTED

@@ -22,7 +22,7 @@ PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 @pytest.fixture(scope="module")
 def flight_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A log of a two-drone flight (climb, transition, the swap) against the mock."""
+    """A log of a two-drone flight (takeoff, transition, the swap) against the mock."""
     log_dir = tmp_path_factory.mktemp("flight")
 
     async def main() -> None:
@@ -38,7 +38,8 @@ def flight_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def _independent(lines: list[dict[str, Any]]) -> dict[str, Any]:
     """The summary's numbers computed another way (one frame offset, per-axis np.interp)."""
-    plan_row = next(x for x in lines if x["kind"] == "plan")
+    # the last plan: with the autopilot's takeoff the fleet is planned again from where it hovers
+    plan_row = [x for x in lines if x["kind"] == "plan"][-1]
     plan = Plan.from_dict(plan_row["plan"])
     sp = [x for x in lines if x["kind"] == "setpoint"]
     timed = [(x["t"], x["t_plan"]) for x in sp if x["t_plan"] is not None]

@@ -103,6 +103,10 @@ class FlightConfig:
     signing_key: bytes | None = None  # 32-byte MAVLink 2 signing key (None: no signing)
     allow_unsigned: bool = False  # with a key: accept unsigned messages too
     lag_compensation: bool = False  # send setpoints ahead by the flavor's lag (service/lag.py)
+    #: PX4's takeoff: "autopilot" (NAV_TAKEOFF, then the plan from where the drones hover) or
+    #: "offboard" (a certified climb from the ground: PX4 leaves the ground 2.5-3.3 s after
+    #: arming, while the plan's climb has begun, and strays up to 2.5 m from it)
+    px4_takeoff: Literal["autopilot", "offboard"] = "autopilot"
 
     def __post_init__(self) -> None:
         if self.on_arrival not in (None, "hold", "land"):
@@ -113,6 +117,8 @@ class FlightConfig:
             raise ValueError(
                 f"on_link_return must be hold, resume or land, got {self.on_link_return!r}"
             )
+        if self.px4_takeoff not in ("autopilot", "offboard"):
+            raise ValueError(f"px4_takeoff must be autopilot or offboard, got {self.px4_takeoff!r}")
         if not (self.speed_factor > 0 and math.isfinite(self.speed_factor)):
             raise ValueError(f"speed factor must be > 0, got {self.speed_factor}")
         for name in ("takeoff_altitude", "rate_hz", "max_tracking_error", "arrival_tolerance"):

@@ -333,8 +333,14 @@ class FlightService:
                 EXIT_NOT_READY, f"preflight failed: mixed autopilot flavors ({names})"
             )
         self.flavor = flavors.pop()
-        if self.flavor is Flavor.ARDUPILOT and not self.airborne_start:
+        if self.autopilot_takeoff and not self.airborne_start:
             self._check_vertical_climb()
+
+    @property
+    def autopilot_takeoff(self) -> bool:
+        """The drones take off with the autopilot's own NAV_TAKEOFF (ArduPilot always; PX4
+        unless ``px4_takeoff`` is "offboard"), then the plan starts from where they hover."""
+        return self.flavor is Flavor.ARDUPILOT or self.config.px4_takeoff == "autopilot"
 
     def loss_detection_time(self) -> float:
         """Sim seconds from a drone's last position to the fleet holding, at worst."""
@@ -404,8 +410,8 @@ class FlightService:
         return problems
 
     def _check_vertical_climb(self) -> None:
-        """ArduPilot climbs straight up (NAV_TAKEOFF), outside any plan: safe only when every
-        pair stands at least R apart horizontally (the distance then never drops below it)."""
+        """NAV_TAKEOFF climbs straight up, outside any plan: safe only when every pair stands
+        at least R apart horizontally (the distance then never drops below it)."""
         assert self.frame is not None
         r = self.mission.limits.safety_distance
         pos = [a.fleet_position(self.frame) for a in self.agents]
@@ -417,14 +423,16 @@ class FlightService:
                 raise FlightError(
                     EXIT_NOT_READY,
                     f"preflight failed: {a.id} and {b.id} stand {d:.2f} m apart, less than "
-                    f"R = {r:g} m: ArduPilot's vertical NAV_TAKEOFF climb would not be separated",
+                    f"R = {r:g} m: {self.flavor.value}'s vertical NAV_TAKEOFF climb would not be "
+                    "separated",
                 )
 
     async def _plan(self, airborne: bool = False) -> None:
         """Climb + transition from the measured states, then the mission; all certified.
 
-        ArduPilot: no climb piece (NAV_TAKEOFF does it); before takeoff the transition starts
-        from the expected airborne states, with ``airborne`` from the measured ones."""
+        With the autopilot's takeoff: no climb piece (NAV_TAKEOFF does it); before takeoff the
+        transition starts from the expected airborne states, with ``airborne`` from the
+        measured ones."""
         assert self.frame is not None
         cfg, m = self.config, self.mission
         measured = np.array([a.fleet_position(self.frame) for a in self.agents], dtype=float)
@@ -436,10 +444,11 @@ class FlightService:
         above[:, 2] -= climb
         mission_start = np.array([d.start.position for d in m.drones], dtype=float)
         pieces: list[Plan] = []
-        if self.flavor is Flavor.ARDUPILOT and not airborne and np.any(climb > 0):
+        if self.autopilot_takeoff and not airborne and np.any(climb > 0):
             self.say(
-                f"ArduPilot: NAV_TAKEOFF to {cfg.takeoff_altitude:g} m first; planning from the "
-                "expected airborne states (planned again from the measured ones after takeoff)"
+                f"{self.flavor.value}: NAV_TAKEOFF to {cfg.takeoff_altitude:g} m first; planning "
+                "from the expected airborne states (planned again from the measured ones after "
+                "takeoff)"
             )
         elif np.any(climb > 0):
             self.say(f"planning the climb to {cfg.takeoff_altitude:g} m")
@@ -641,19 +650,22 @@ class FlightService:
             if self.airborne_start:
                 self._start_stream()
                 await self._enter_offboard()
-            elif self.flavor is Flavor.ARDUPILOT:
-                await self._ardupilot_takeoff()
+            elif self.autopilot_takeoff:
+                await self._autopilot_takeoff()
                 try:
                     await self._plan(airborne=True)
                 except FlightError:
                     await self._hold_airborne()
                     raise
                 self._start_stream()
-                for a in self.agents:
-                    a.set_stage(Stage.STREAMING)
-                if await self._sleep_sim(cfg.start_hold * 1.2):
-                    await self._hold_all(self._abort_reason)
-                    raise FlightError(self._abort_status, self._abort_reason)
+                try:
+                    if self.flavor is Flavor.ARDUPILOT:
+                        await self._stream_start_hold()  # GUIDED already: the stream takes over
+                    else:
+                        await self._enter_offboard()  # PX4: from AUTO.LOITER, stream running
+                except FlightError:
+                    await self._hold_all(self._abort_reason or "offboard failed")
+                    raise
             else:
                 self._start_stream()
                 await self._arm_sequence()
@@ -795,10 +807,11 @@ class FlightService:
             return s.landed_state_name == "IN_AIR"
         return s.position is not None and s.position[2] < -0.3
 
-    async def _ardupilot_takeoff(self) -> None:
-        """GUIDED, arm, NAV_TAKEOFF to ``takeoff_altitude`` and wait until every drone is up
-        there at rest (no setpoints meanwhile: they would replace the takeoff). A failure on
-        the ground disarms everything; once some drone is airborne, the airborne ones hold."""
+    async def _autopilot_takeoff(self) -> None:
+        """(ArduPilot: GUIDED,) arm, NAV_TAKEOFF to ``takeoff_altitude`` (PX4: AUTO.TAKEOFF,
+        then AUTO.LOITER up there) and wait until every drone is up there at rest (no
+        setpoints meanwhile: they would replace the takeoff). A failure on the ground disarms
+        everything; once some drone is airborne, the airborne ones hold."""
         cfg = self.config
 
         async def step(a: DroneAgent, action: str) -> str | None:
@@ -832,7 +845,10 @@ class FlightService:
             a.set_stage(Stage.AIRBORNE, f"{-a.link.state.position[2]:.2f} m up")
             return None
 
-        for action in ("guided", "arm", "takeoff", "airborne"):
+        actions = ("guided", "arm", "takeoff", "airborne")
+        if self.flavor is Flavor.PX4:
+            actions = actions[1:]  # arms in its hold mode; NAV_TAKEOFF switches AUTO.TAKEOFF
+        for action in actions:
             if action == "airborne":
                 results = await asyncio.gather(*(airborne(a) for a in self.agents))
             else:
