@@ -17,6 +17,10 @@ re-derived from the control points with Bézier algebra (``bezier.py``) only.
   coordinate of every drone, by the same branch and bound on ``+x`` and ``-x`` (the position
   is the derivative of order 0), against the box.
 * Structure: boundary conditions, back-to-back segments, C2 joins, drone sets, dims.
+* Tracking budget: with a tracking tolerance e (``limits.tracking_tolerance``, or the
+  ``tracking_tolerance`` argument), all of the above is checked against the budgeted mission
+  (``budget.budgeted``): separation ``R + 2e``, obstacle radii ``+ e``, geofence shrunk by
+  ``e``; ``CheckReport.certified`` records R, e and the separation certified.
 
 Equation numbers refer to Sabetghadam, Cunha, Pascoal, "Real-time Trajectory Generation for
 Multiple Drones using Bézier Curves".
@@ -31,7 +35,10 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from . import bezier
-from .plan import Plan, Trajectory
+from .budget import budget_record, budgeted
+from .budget import tracking_tolerance as _tracking_tolerance
+from .mission import MissionError
+from .plan import Certified, Plan, Trajectory
 
 if TYPE_CHECKING:
     from .mission import Mission
@@ -293,6 +300,13 @@ class CheckReport:
     geofence: list[FenceResult] = field(default_factory=list)
     #: worst ``FenceResult.margin`` (m, negative: outside the box); inf without a geofence
     min_geofence_margin: float = math.inf
+    #: R, the tracking budget e and the separation R + 2e checked (None: not recorded)
+    certified: Certified | None = None
+
+    @property
+    def tracking_tolerance(self) -> float:
+        """The tracking budget e the plan was checked with (0 without one)."""
+        return self.certified.tracking_tolerance if self.certified is not None else 0.0
 
     @property
     def ok(self) -> bool:
@@ -315,10 +329,13 @@ class CheckReport:
         bad_pairs = [p for p in self.pairs if not p.ok]
         n_drone = sum(p.kind == "drone" for p in bad_pairs)
         n_obst = len(bad_pairs) - n_drone
+        e = self.tracking_tolerance
         if n_drone:
-            why.append(f"{n_drone} drone pair(s) closer than the safety distance")
+            what = "the safety distance" if e == 0 else "R + 2e"
+            why.append(f"{n_drone} drone pair(s) closer than {what}")
         if n_obst:
-            why.append(f"{n_obst} drone-obstacle pair(s) inside an obstacle")
+            what = "an obstacle" if e == 0 else "an obstacle's radius + e"
+            why.append(f"{n_obst} drone-obstacle pair(s) inside {what}")
         n_bounds = sum(not b.ok for b in self.bounds)
         if n_bounds:
             why.append(f"{n_bounds} velocity/acceleration bound(s) exceeded")
@@ -332,6 +349,13 @@ class CheckReport:
     def table(self, max_pairs: int = 20, max_drones_listed: int = 8, max_problems: int = 40) -> str:
         """Human-readable report ending with the verdict line."""
         out: list[str] = []
+        c = self.certified
+        if c is not None and c.tracking_tolerance > 0:
+            out.append(
+                f"Tracking budget: e = {c.tracking_tolerance:g} m; checked: separation >= "
+                f"{c.separation:g} m = R {c.safety_distance:g} m + 2e, obstacle radii + e, "
+                "geofence shrunk by e"
+            )
         n_drone_pairs = sum(p.kind == "drone" for p in self.pairs)
         out.append(
             f"Separation: {n_drone_pairs} drone pairs, {len(self.pairs) - n_drone_pairs} "
@@ -735,15 +759,28 @@ def _pair_batches(n_pairs: int, per_pair: int) -> list[slice]:
 
 
 def check_plan(
-    plan: Plan, mission: Mission, *, tol: float = 1e-6, bc_tol: float = 1e-6
+    plan: Plan,
+    mission: Mission,
+    *,
+    tol: float = 1e-6,
+    bc_tol: float = 1e-6,
+    tracking_tolerance: float | None = None,
 ) -> CheckReport:
     """Check ``plan`` against ``mission`` exactly (see module docstring).
 
     ``tol`` bounds the gap between the attained extreme values reported and the certified bounds
     (metres for distances, m/s and m/s^2 for bounds); ``bc_tol`` is the absolute tolerance on
-    boundary conditions and on C2 continuity at segment joins.
+    boundary conditions and on C2 continuity at segment joins. ``tracking_tolerance`` (e,
+    default the mission's ``limits.tracking_tolerance`` or 0): check against
+    ``budget.budgeted(mission, e)``, i.e. separation R + 2e, radii + e, geofence shrunk by e.
     """
-    report = CheckReport()
+    e = _tracking_tolerance(mission, tracking_tolerance)
+    report = CheckReport(certified=budget_record(mission, e))
+    try:
+        mission = budgeted(mission, e)
+    except MissionError as exc:  # the geofence shrunk by e is empty: nothing can pass
+        report.problems.extend(exc.problems)
+        return report
     problems = report.problems
     trajs = _check_structure(plan, mission, bc_tol, problems)
     if not trajs:

@@ -258,17 +258,22 @@ def _scalar_to_tuple(value: Any) -> Any:
 
 
 class Limits(_Model):
-    """Kinematic limits and the safety distance.
+    """Kinematic limits, the safety distance and the tracking budget.
 
     ``v_max`` and ``a_max`` are per-axis bounds on the absolute value of each velocity and
     acceleration component. In a :class:`Mission` they are always of length ``dims``: a
     scalar is expanded to all axes. (A ``Limits`` built on its own turns a scalar into a
     1-tuple.)
+
+    ``tracking_tolerance`` (e, metres) is how far a drone may stray from its plan: plans are
+    made and checked ``R + 2e`` apart, ``e`` clear of obstacles and ``e`` inside the geofence
+    (see :mod:`gcs_bezier.budget`). None: not given (``plan`` / ``check`` use 0).
     """
 
     v_max: Annotated[Vec, BeforeValidator(_scalar_to_tuple)]
     a_max: Annotated[Vec, BeforeValidator(_scalar_to_tuple)]
     safety_distance: Num = Field(gt=0.0)
+    tracking_tolerance: Num | None = Field(default=None, ge=0.0)
 
     @field_validator("v_max", "a_max")
     @classmethod

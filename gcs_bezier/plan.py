@@ -7,6 +7,7 @@ absolute seconds from mission start and each segment carries its own control poi
 from __future__ import annotations
 
 import json
+import math
 import os
 from dataclasses import dataclass, field
 from typing import Any
@@ -93,15 +94,86 @@ class Trajectory:
         return self.sample(t, 2)
 
 
+#: the fields of a plan's ``certified`` record, in file order
+CERTIFIED_FIELDS = (
+    "safety_distance",
+    "tracking_tolerance",
+    "separation",
+    "obstacle_margin",
+    "geofence_margin",
+)
+
+
+@dataclass(frozen=True)
+class Certified:
+    """What a plan was certified for (metres): with the mission's safety distance R and the
+    tracking budget e, plans ``separation = R + 2e`` apart, ``obstacle_margin = e`` outside
+    every obstacle radius and ``geofence_margin = e`` inside every geofence wall, so that
+    drones each within e of their plan stay R apart, clear of obstacles and in the fence."""
+
+    safety_distance: float
+    tracking_tolerance: float
+    separation: float
+    obstacle_margin: float
+    geofence_margin: float
+
+    @classmethod
+    def of(cls, safety_distance: float, tracking_tolerance: float) -> Certified:
+        """The record for R and e: separation R + 2e, margins e."""
+        r, e = float(safety_distance), float(tracking_tolerance)
+        return cls(r, e, r + 2.0 * e, e, e)
+
+    def to_dict(self) -> dict[str, float]:
+        return {name: float(getattr(self, name)) for name in CERTIFIED_FIELDS}
+
+    @classmethod
+    def from_dict(cls, data: Any, where: str = "certified") -> Certified:
+        """Strict: a JSON object of exactly these finite numbers, consistent with R and e."""
+        if not isinstance(data, dict):
+            raise PlanFormatError(f"{where} must be a JSON object")
+        unknown = sorted(set(data) - set(CERTIFIED_FIELDS))
+        if unknown:
+            raise PlanFormatError(
+                f"{where}: unknown field {unknown[0]!r} (allowed: {', '.join(CERTIFIED_FIELDS)})"
+            )
+        values: dict[str, float] = {}
+        for name in CERTIFIED_FIELDS:
+            if name not in data:
+                raise PlanFormatError(f"{where}: missing field {name!r}")
+            v = data[name]
+            if isinstance(v, bool) or not isinstance(v, int | float):
+                raise PlanFormatError(f"{where}.{name}: expected a number (got {v!r})")
+            if not math.isfinite(v):
+                raise PlanFormatError(f"{where}.{name}: must be a finite number (got {v})")
+            if v < 0 or (name == "safety_distance" and v == 0):
+                op = "> 0" if name == "safety_distance" else ">= 0"
+                raise PlanFormatError(f"{where}.{name}: must be {op} (got {v})")
+            values[name] = float(v)
+        want = cls.of(values["safety_distance"], values["tracking_tolerance"])
+        for name in ("separation", "obstacle_margin", "geofence_margin"):
+            if abs(values[name] - getattr(want, name)) > 1e-9 * max(1.0, getattr(want, name)):
+                raise PlanFormatError(
+                    f"{where}.{name}: {values[name]} does not match safety_distance "
+                    f"{values['safety_distance']} and tracking_tolerance "
+                    f"{values['tracking_tolerance']} (expected {getattr(want, name)})"
+                )
+        return cls(**values)
+
+
 @dataclass
 class Plan:
-    """A fleet plan as written to and read from plan JSON."""
+    """A fleet plan as written to and read from plan JSON.
+
+    ``certified`` (None in plan files written before it existed) says what the plan was
+    certified for: R, the tracking budget e and the separation R + 2e.
+    """
 
     mission: str
     frame: str
     dims: int
     trajectories: list[Trajectory]
     stats: dict[str, Any] = field(default_factory=dict)
+    certified: Certified | None = None
 
     def trajectory(self, drone_id: str) -> Trajectory:
         for tr in self.trajectories:
@@ -134,7 +206,7 @@ class Plan:
                 for tr in self.trajectories
             ],
             "stats": _jsonable(self.stats),
-        }
+        } | ({} if self.certified is None else {"certified": self.certified.to_dict()})
 
     def save(self, path: str | os.PathLike) -> None:
         with open(path, "w", encoding="utf-8") as fh:
@@ -181,12 +253,19 @@ class Plan:
         stats = data.get("stats") or {}
         if not isinstance(stats, dict):
             raise bad("stats must be a JSON object")
+        certified = None
+        if data.get("certified") is not None:
+            try:
+                certified = Certified.from_dict(data["certified"])
+            except PlanFormatError as exc:
+                raise bad(str(exc)) from None
         return cls(
             mission=str(data.get("mission", "")),
             frame=str(data.get("frame", "ned")),
             dims=int(dims),
             trajectories=trajectories,
             stats=dict(stats),
+            certified=certified,
         )
 
     @classmethod

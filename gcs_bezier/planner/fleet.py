@@ -3,6 +3,10 @@
 ``plan_mission(mission)`` returns a :class:`PlanResult` with the :class:`~gcs_bezier.plan.Plan`,
 the exact checker's report and the reason when no safe plan was found. A plan is *certified*
 only when the independent checker (``gcs_bezier.checker``) agrees, never on the planner's word.
+
+With a tracking tolerance e (``limits.tracking_tolerance`` or the ``tracking_tolerance``
+argument) the plan is made and checked for ``budget.budgeted(mission, e)``: separation R + 2e
+(eq. 24-25 with R + 2e), obstacle radii + e, the geofence shrunk by e; ``Plan.certified`` says so.
 """
 
 from __future__ import annotations
@@ -13,9 +17,10 @@ from typing import Any
 
 import numpy as np
 
+from ..budget import budget_record, budgeted
 from ..checker import CheckReport, check_plan
-from ..mission import Mission, parse_constraints
-from ..plan import BezierSegment, Plan, Trajectory
+from ..mission import Mission, MissionError, parse_constraints
+from ..plan import BezierSegment, Certified, Plan, Trajectory
 from .basis import make_basis
 from .pieces import make_library
 from .scp import FleetProblem, FleetQP, Iterate
@@ -43,8 +48,15 @@ class PlanResult:
     stats: dict[str, Any] = field(default_factory=dict)
 
 
-def build_problem(mission: Mission, constraints: str | None = None) -> FleetProblem:
-    """Arrays of the mission for the QP, with the piece libraries of a constraint strategy."""
+def build_problem(
+    mission: Mission, constraints: str | None = None, tracking_tolerance: float | None = None
+) -> FleetProblem:
+    """Arrays of the mission for the QP, with the piece libraries of a constraint strategy.
+
+    The arrays are those of ``budgeted(mission, tracking_tolerance)`` (R + 2e, radii + e,
+    geofence shrunk by e); a mission without a tracking tolerance is used as it is.
+    """
+    mission = budgeted(mission, tracking_tolerance)
     cfg = mission.planner
     kind, param = (
         parse_constraints(constraints)
@@ -107,20 +119,36 @@ def build_problem(mission: Mission, constraints: str | None = None) -> FleetProb
 AXES = "xyz"
 
 
-def _fence_text(mission: Mission) -> str:
+def _fence_text(mission: Mission, e: float = 0.0) -> str:
+    """The geofence of a (budgeted) mission; with e > 0 it is the one shrunk by e."""
     fence = mission.geofence
     assert fence is not None
-    return f"geofence (min {_vec_text(fence.min)}, max {_vec_text(fence.max)})"
+    text = f"geofence (min {_vec_text(fence.min)}, max {_vec_text(fence.max)}"
+    return text + (f"; shrunk by e = {e:g} m)" if e > 0 else ")")
+
+
+def _budget_text(cert: Certified) -> str:
+    """`` (R 2 m + 2e, e = 0.45 m)`` when there is a tracking budget, else nothing."""
+    e = cert.tracking_tolerance
+    return f" (R {cert.safety_distance:g} m + 2e, e = {e:g} m)" if e > 0 else ""
 
 
 def _vec_text(v) -> str:
     return "[" + ", ".join(f"{x:g}" for x in v) + "]"
 
 
-def _precheck(mission: Mission) -> tuple[str, list[str]] | None:
-    """Geometric impossibilities that no trajectory can fix, with what would help."""
+def _precheck(mission: Mission, cert: Certified | None = None) -> tuple[str, list[str]] | None:
+    """Geometric impossibilities that no trajectory can fix, with what would help.
+
+    ``mission`` is the budgeted one; ``cert`` (its :class:`Certified`) names R and e.
+    """
     lim = mission.limits
     r = lim.safety_distance
+    e = cert.tracking_tolerance if cert is not None else 0.0
+    need = f"the safety distance {r} m"
+    if cert is not None and e > 0:
+        need = f"R + 2e = {r:g} m{_budget_text(cert)}"
+    lower = "limits.safety_distance" + (" or limits.tracking_tolerance" if e > 0 else "")
     ids = [dr.id for dr in mission.drones]
     for which in ("start", "goal"):
         pos = np.array([getattr(dr, which).position for dr in mission.drones], dtype=float)
@@ -130,11 +158,8 @@ def _precheck(mission: Mission) -> tuple[str, list[str]] | None:
                 if dist < r:
                     return (
                         f"drones {ids[i]} and {ids[j]}: their {which} positions are "
-                        f"{dist:.3f} m apart, less than the safety distance {r} m",
-                        [
-                            f"move the {which} positions at least {r} m apart, or lower "
-                            "limits.safety_distance"
-                        ],
+                        f"{dist:.3f} m apart, less than {need}",
+                        [f"move the {which} positions at least {r} m apart, or lower {lower}"],
                     )
         for dr, p in zip(mission.drones, pos, strict=True):
             t = 0.0 if which == "start" else None
@@ -147,8 +172,12 @@ def _precheck(mission: Mission) -> tuple[str, list[str]] | None:
                 if dist < ob.radius:
                     return (
                         f"drone {dr.id}: its {which} position is inside obstacle {ob.id} "
-                        f"({dist:.3f} m from its centre, keep-out radius {ob.radius} m)",
-                        [f"move the {which} of {dr.id} out of {ob.id}"],
+                        f"({dist:.3f} m from its centre, keep-out radius {ob.radius} m"
+                        + (f" = radius + e, e = {e:g} m)" if e > 0 else ")"),
+                        [
+                            f"move the {which} of {dr.id} out of {ob.id}"
+                            + (" or lower limits.tracking_tolerance" if e > 0 else "")
+                        ],
                     )
     fence = mission.geofence
     if fence is not None:  # the mission checks this too, but a model can be changed after
@@ -158,8 +187,11 @@ def _precheck(mission: Mission) -> tuple[str, list[str]] | None:
                 if not fence.contains(pos):
                     return (
                         f"drone {dr.id}: its {which} position {_vec_text(pos)} is outside the "
-                        f"{_fence_text(mission)}",
-                        [f"move the {which} of {dr.id} inside the geofence, or enlarge geofence"],
+                        f"{_fence_text(mission, e)}",
+                        [
+                            f"move the {which} of {dr.id} inside the geofence, or enlarge geofence"
+                            + (" or lower limits.tracking_tolerance" if e > 0 else "")
+                        ],
                     )
     for dr in mission.drones:
         for which in ("start", "goal"):
@@ -247,16 +279,33 @@ def _to_plan(mission: Mission, it: Iterate) -> Plan:
 
 
 def plan_mission(
-    mission: Mission, constraints: str | None = None, solver: str = "auto"
+    mission: Mission,
+    constraints: str | None = None,
+    solver: str = "auto",
+    tracking_tolerance: float | None = None,
 ) -> PlanResult:
-    """Plan the whole fleet; certify with the exact checker; say why when it cannot."""
+    """Plan the whole fleet; certify with the exact checker; say why when it cannot.
+
+    ``tracking_tolerance`` (e; default the mission's ``limits.tracking_tolerance``, or 0): plan
+    and check ``budgeted(mission, e)`` so that drones within e of their plans stay R apart;
+    the plan's ``certified`` record says R, e and the separation R + 2e.
+    """
     t0 = time.perf_counter()
     cfg = mission.planner
     strategy = constraints or cfg.constraints
-    pre = _precheck(mission)
+    cert = budget_record(mission, tracking_tolerance)
+    e = cert.tracking_tolerance
+    try:
+        target = budgeted(mission, e)
+    except MissionError as exc:
+        hint = "enlarge the geofence or lower limits.tracking_tolerance"
+        return PlanResult(
+            None, None, False, "; ".join(exc.problems), [hint], {"constraints": strategy}
+        )
+    pre = _precheck(target, cert)
     if pre:
         return PlanResult(None, None, False, pre[0], pre[1], {"constraints": strategy})
-    problem = build_problem(mission, constraints)
+    problem = build_problem(target, constraints, 0.0)
     qp = FleetQP(problem, solver)
     info: dict[str, Any] = {}
     if cfg.duration == "min":
@@ -273,11 +322,12 @@ def plan_mission(
     }
     if it is None or not it.feasible:
         last = it if it is not None else info.get("iterate")
-        reason, hints = _diagnose(mission, qp, last, strategy)
+        reason, hints = _diagnose(target, qp, last, strategy, e)
         stats.update(_iterate_stats(last, qp))
         return PlanResult(None, None, False, reason, hints, stats)
     plan = _to_plan(mission, it)
-    report = check_plan(plan, mission)
+    plan.certified = cert
+    report = check_plan(plan, mission, tracking_tolerance=e)
     stats.update(_iterate_stats(it, qp))
     stats.update(
         {
@@ -317,7 +367,7 @@ def _iterate_stats(it: Iterate | None, qp: FleetQP) -> dict[str, Any]:
 
 
 def _diagnose_fence_limits(
-    mission: Mission, qp: FleetQP, duration: float
+    mission: Mission, qp: FleetQP, duration: float, e: float = 0.0
 ) -> tuple[str, list[str]] | None:
     """An infeasible QP with a geofence: the bound rows (geofence, speed, acceleration) are the
     only hard ones, and they split by drone and axis. Name the drone axes that cannot stay in
@@ -342,7 +392,7 @@ def _diagnose_fence_limits(
     names = ", ".join(ids[i] for i in range(len(ids)) if bad[i].any())
     if alone:
         reason = (
-            f"no trajectory keeps {'; '.join(where)} inside the {_fence_text(mission)}: the "
+            f"no trajectory keeps {'; '.join(where)} inside the {_fence_text(mission, e)}: the "
             "start or goal velocity and acceleration lead out of it"
         )
         hints = [
@@ -351,7 +401,7 @@ def _diagnose_fence_limits(
         ]
     else:
         reason = (
-            f"no plan keeps {'; '.join(where)} inside the {_fence_text(mission)} within the "
+            f"no plan keeps {'; '.join(where)} inside the {_fence_text(mission, e)} within the "
             f"speed and acceleration limits with duration {duration:.3f} s"
         )
         hints = [
@@ -362,13 +412,16 @@ def _diagnose_fence_limits(
 
 
 def _diagnose(
-    mission: Mission, qp: FleetQP, it: Iterate | None, strategy: str
+    mission: Mission, qp: FleetQP, it: Iterate | None, strategy: str, e: float = 0.0
 ) -> tuple[str, list[str]]:
-    """Which drones and which constraint stood in the way, and what would help."""
+    """Which drones and which constraint stood in the way, and what would help.
+
+    ``mission`` is the budgeted one (tracking tolerance ``e`` already in R, radii, geofence).
+    """
     cfg = mission.planner
     hints = []
     if it is not None and it.status == "primal infeasible" and mission.geofence is not None:
-        fenced = _diagnose_fence_limits(mission, qp, it.duration)
+        fenced = _diagnose_fence_limits(mission, qp, it.duration, e)
         if fenced is not None:
             return fenced
     if it is None or it.status == "primal infeasible":
@@ -432,7 +485,7 @@ def _diagnose(
             reason = reason.replace(
                 "no collision-free plan found", "no collision-free plan inside the geofence found"
             )
-            reason += f"; the {_fence_text(mission)} binds {ids} on {', '.join(axes)}"
+            reason += f"; the {_fence_text(mission, e)} binds {ids} on {', '.join(axes)}"
             hints.append(
                 f"enlarge geofence (geofence.min / geofence.max on {', '.join(axes)}) to leave "
                 f"room for the drones to pass each other, or move the start/goal of {ids} "
@@ -444,5 +497,11 @@ def _diagnose(
             "cannot let two drones swap places; use constraints: adaptive or "
             "subdivide:S, or more planner.segments"
         )
+    if e > 0:
+        reason += (
+            f" (required: R + 2e = {mission.limits.safety_distance:g} m and obstacle radii + e, "
+            f"with the tracking tolerance e = {e:g} m)"
+        )
+        hints.append("lower limits.tracking_tolerance (e) if the drones track their plans better")
     hints.append("give a longer planner.duration, a higher planner.degree or more planner.segments")
     return reason, hints
