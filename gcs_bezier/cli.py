@@ -231,6 +231,12 @@ def _add_fly_parser(sub: Any) -> None:
     f.add_argument("mission", metavar="MISSION.yaml", help="mission file (with origin and links)")
     f.add_argument("--dry-run", action="store_true", help="connect, check and plan; arm nothing")
     f.add_argument(
+        "--clamp-limits",
+        action="store_true",
+        help="lower the mission's v_max / a_max to what every drone's own parameters allow "
+        "instead of refusing the mission (preflight reads them)",
+    )
+    f.add_argument(
         "--lag-compensation",
         action="store_true",
         help="send each drone's setpoints ahead of the mission clock by its autopilot's "
@@ -335,6 +341,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
         signing_key=key,
         allow_unsigned=allow_unsigned,
         lag_compensation=args.lag_compensation,
+        clamp_limits=args.clamp_limits,
     )
     try:
         result = asyncio.run(fly_mission(mission, config, handle_signals=True, status=True))
@@ -360,9 +367,15 @@ def _num(x: Any, fmt: str, unit: str = "") -> str:
 def summary_lines(
     mission: Mission, plan: Plan, report: CheckReport, source: str | None = None
 ) -> list[str]:
-    """The plain-text summary of a certified (or rejected) plan, one ``label  value`` a line."""
+    """The plain-text summary of a certified (or rejected) plan, one ``label  value`` a line.
+
+    ``mission`` is the mission as given (R is its safety distance); with a tracking budget
+    e > 0 (from the report, else the plan) a ``certified`` line says R + 2e and the margins.
+    """
     stats = plan.stats
     r = float(mission.limits.safety_distance)
+    cert = report.certified if report.certified is not None else plan.certified
+    e = cert.tracking_tolerance if cert is not None else 0.0
     duration = _num(plan.t_end, ".3f", " s")
     if mission.planner.min_time:
         duration += " (minimum time)"
@@ -384,7 +397,8 @@ def summary_lines(
         sep = "n/a (one drone)"
     if mission.obstacles:
         clear = f"{_num(report.min_obstacle_clearance, '.3f', ' m')} ({len(mission.obstacles)} "
-        clear += "obstacle" + ("s)" if len(mission.obstacles) != 1 else ")")
+        clear += "obstacle" + ("s" if len(mission.obstacles) != 1 else "")
+        clear += ", beyond radius + e)" if e > 0 else ")"
     else:
         clear = "n/a (no obstacles)"
     rows = [
@@ -393,6 +407,13 @@ def summary_lines(
         ("duration", duration),
         ("solve time", solve),
         ("min separation", sep),
+    ]
+    if cert is not None and e > 0:
+        certified = f"separation >= {cert.separation:g} m = R {cert.safety_distance:g} m + 2e "
+        certified += f"(e = {e:g} m)" + (", obstacle radii + e" if mission.obstacles else "")
+        certified += ", geofence shrunk by e" if mission.geofence is not None else ""
+        rows.append(("certified", certified))
+    rows += [
         ("min obstacle clearance", clear),
     ]
     if mission.geofence is not None:
@@ -403,7 +424,8 @@ def summary_lines(
             fence = f"n/a (box {box})"
         else:
             fence = f"{_num(worst.margin, '.3f', ' m')} to the walls at worst (drone "
-            fence += f"{worst.drone}, axis {'xyz'[worst.axis]}; box {box})"
+            fence += f"{worst.drone}, axis {'xyz'[worst.axis]}; box {box}"
+            fence += f" shrunk by e = {e:g} m)" if e > 0 else ")"
         rows.append(("geofence margin", fence))
     rows += [
         ("cost", _num(stats.get("cost"), ".6g")),
@@ -600,6 +622,13 @@ def cmd_check(args: argparse.Namespace) -> int:
             f"checking it against {mission.name!r}"
         )
     report = check_plan(plan, mission)
+    made, now = plan.certified, report.certified
+    if made is not None and now is not None and made.separation != now.separation:
+        _err(
+            f"warning: the plan was certified for separation {made.separation:g} m (R "
+            f"{made.safety_distance:g} m, e = {made.tracking_tolerance:g} m), checking it for "
+            f"{now.separation:g} m (R {now.safety_distance:g} m, e = {now.tracking_tolerance:g} m)"
+        )
     print(report.table())
     return EXIT_OK if report.ok else EXIT_NO_PLAN
 
@@ -699,7 +728,12 @@ def fly_demo(
             try:
                 result = await fly_mission(
                     mission,
-                    FlightConfig(speed_factor=speed_factor, connect_timeout=10.0, log_dir=out_dir),
+                    FlightConfig(
+                        speed_factor=speed_factor,
+                        connect_timeout=10.0,
+                        log_dir=out_dir,
+                        clamp_limits=True,  # the paper's limits exceed PX4's defaults
+                    ),
                     say=lambda line: print(line, flush=True),
                 )
             finally:

@@ -73,6 +73,9 @@ def write_mission(tmp_path: Path, data: dict[str, Any]) -> Path:
 
 
 def config(speed_factor: float = SPEED, **kw: Any) -> FlightConfig:
+    # the example asks for more than PX4's and ArduCopter's default limits (preflight refuses
+    # it as it stands): the flight tests plan within them
+    kw.setdefault("clamp_limits", True)
     return FlightConfig(speed_factor=speed_factor, connect_timeout=5.0, **kw)
 
 
@@ -154,7 +157,9 @@ def test_land_on_arrival_two_drones() -> None:
 
 
 def _fly_cli(args: list[str]) -> int:
-    return cli.main(["fly", *args, "--speed-factor", str(SPEED), "--connect-timeout", "3"])
+    return cli.main(
+        ["fly", *args, "--speed-factor", str(SPEED), "--connect-timeout", "3", "--clamp-limits"]
+    )
 
 
 def test_infeasible_mission_nothing_armed(tmp_path: Path, capsys: Any) -> None:
@@ -363,5 +368,26 @@ def test_a_drone_that_settles_away_from_its_goal_is_not_arrived(tmp_path: Path) 
                 assert any(f"{d.id}: not arrived" in line for line in lines)
             for v in fleet.vehicles:
                 assert v.armed and v.mode == "AUTO.LOITER"
+
+    run(main())
+
+
+def test_a_mission_beyond_the_vehicles_limits_is_refused_before_arming() -> None:
+    """The five-drone example asks for 2 m/s vertically; PX4 descends at most at
+    MPC_Z_VEL_MAX_DN (1.5 m/s by default): refused in preflight, naming the drone, the
+    parameter and both values, with nothing armed (exit 3)."""
+
+    async def main() -> None:
+        n = 2
+        port = free_port_block(n)
+        mission = parse_mission(example_data(port, n))
+        async with MockFleet(n, speed_factor=SPEED, base_port=port, origin=ORIGIN, **FAST) as fleet:
+            fleet.vehicles[1].params["MPC_XY_VEL_MAX"] = 2.0
+            result = await fly_mission(mission, config(clamp_limits=False), say=lambda s: None)
+            assert result.status == EXIT_NOT_READY, result.reason
+            assert "vehicle limits" in result.reason
+            assert "d1: limits.v_max vertical 2 m/s > MPC_Z_VEL_MAX_DN 1.5 m/s" in result.reason
+            assert "d2: limits.v_max horizontal 4.24 m/s > MPC_XY_VEL_MAX 2 m/s" in result.reason
+            assert not any(v.armed for v in fleet.vehicles)
 
     run(main())

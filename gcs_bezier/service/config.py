@@ -107,6 +107,7 @@ class FlightConfig:
     #: "offboard" (a certified climb from the ground: PX4 leaves the ground 2.5-3.3 s after
     #: arming, while the plan's climb has begun, and strays up to 2.5 m from it)
     px4_takeoff: Literal["autopilot", "offboard"] = "autopilot"
+    clamp_limits: bool = False  # plan within every drone's own limits instead of refusing
 
     def __post_init__(self) -> None:
         if self.on_arrival not in (None, "hold", "land"):

@@ -66,6 +66,7 @@ from .lag import setpoint_lead
 from .log import FlightLog
 from .plans import concat_plans, plan_between, plan_or_fail, sub_mission
 from .status import DroneRow, FleetStatus, StatusDisplay
+from .vehicle_limits import check_limits, clamped, read_vehicle_limits
 
 MIN_POSITION_TIMEOUT = 0.3  # wall s: a busy event loop must not look like a silent link
 PREARM_WAIT = 5.0  # wall s a ready drone may take to pass its arming checks
@@ -182,6 +183,7 @@ class FlightService:
             self._check_mission()
             await self._connect()
             self._preflight()
+            await self._check_vehicle_limits()
             await self._check_failsafes()
             await self._plan(airborne=self.airborne_start)
             if self.config.dry_run:
@@ -341,6 +343,32 @@ class FlightService:
         """The drones take off with the autopilot's own NAV_TAKEOFF (ArduPilot always; PX4
         unless ``px4_takeoff`` is "offboard"), then the plan starts from where they hover."""
         return self.flavor is Flavor.ARDUPILOT or self.config.px4_takeoff == "autopilot"
+
+    async def _check_vehicle_limits(self) -> None:
+        """Read each drone's own speed / acceleration / tilt limits; refuse a mission that
+        asks for more (or, with ``clamp_limits``, plan within the fleet's smallest)."""
+        limits = await asyncio.gather(
+            *(read_vehicle_limits(a.link, timeout=1.0, retries=5) for a in self.agents)
+        )
+        by_id = {a.id: vl for a, vl in zip(self.agents, limits, strict=True)}
+        for drone, vl in by_id.items():
+            self.log.write("vehicle_limits", drone, lines=vl.lines())
+        if self.config.clamp_limits:
+            try:
+                new, notes = clamped(self.mission.limits, by_id)
+            except ValueError as exc:
+                raise FlightError(EXIT_NOT_READY, f"preflight failed: {exc}") from None
+            for note in notes:
+                self.say(f"clamp limits: {note}")
+            self.mission = self.mission.model_copy(update={"limits": new})
+        problems = [
+            p for d, vl in by_id.items() for p in check_limits(d, self.mission.limits, vl)
+        ]
+        if problems:
+            problems.append("lower the mission's limits, or fly with --clamp-limits")
+            raise FlightError(
+                EXIT_NOT_READY, "\n  ".join(["preflight failed: vehicle limits:", *problems])
+            )
 
     def loss_detection_time(self) -> float:
         """Sim seconds from a drone's last position to the fleet holding, at worst."""

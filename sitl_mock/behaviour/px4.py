@@ -197,11 +197,11 @@ class PX4Behaviour(Behaviour):
     # -- takeoff, reposition ---------------------------------------------------------------
     def _takeoff_down(self, alt: float, frame: int | None, out: list) -> float:
         """Local down of the takeoff target: the requested altitude, at least MIS_TAKEOFF_ALT
-        above the current altitude."""
+        above home (PX4's Takeoff::set_takeoff_position, home being valid), so that a
+        repeated NAV_TAKEOFF in the climb keeps its target."""
         ap = self.ap
-        d_now = ap.position[2]
         min_alt = ap.params["MIS_TAKEOFF_ALT"]
-        min_down = d_now - min_alt
+        min_down = ap.home_local[2] - min_alt
         if finite(alt):
             relative = frame in (
                 M.MAV_FRAME_GLOBAL_RELATIVE_ALT,
