@@ -30,17 +30,13 @@ EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 DEMO_MISSION = EXAMPLES / "paper_ex2_five_drones.yaml"
 DEMO_OUT = Path("out") / "demo"
 #: sim seconds per wall second of the demo's mock fleet
-DEMO_SPEED = 5.0
-#: m: what the ground-truth separation of the demo may lose against R (the mock tracks the
-#: setpoints' position + velocity + acceleration closely)
-DEMO_TRACKING_TOLERANCE = 0.1
+DEMO_SPEED = 3.0
 #: m: largest ground-truth distance from the goal at the end of the demo
 DEMO_ARRIVAL_TOLERANCE = 0.5
 #: wall s: the demo gives up after this long
 DEMO_TIMEOUT = 120.0
-#: the demo's mock vehicle model: the ideal one until the service copes with the fitted
-#: PX4 model's lag (on it the five-drone example aborts: tracking error 1.54 m > 1.5 m)
-DEMO_MODEL = "ideal"
+#: the demo's mock vehicle model: the one fitted to real PX4 SITL flights
+DEMO_MODEL = "px4"
 
 EXIT_OK, EXIT_NO_PLAN, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
@@ -146,7 +142,7 @@ def build_parser() -> argparse.ArgumentParser:
             "Start sitl_mock in-process (loopback, sped up), fly MISSION against it, write the "
             "flight log, report.png and summary.txt into DIR and print the summary. Exit 0 only "
             "if every drone arrived within 0.5 m of its goal and the ground-truth minimum "
-            f"separation stayed at least R - {DEMO_TRACKING_TOLERANCE:g} m; exit 1 otherwise. "
+            "separation stayed at least R; exit 1 otherwise. "
             "With --plan-only: plan, certify and draw the mission (plan.json, plan.png)."
         ),
     )
@@ -225,6 +221,7 @@ def _add_fly_parser(sub: Any) -> None:
             "Exit 0 when done; 1 no certified plan (nothing armed); 2 bad input; 3 a drone not "
             "ready or failing preflight (nothing armed); 4 aborted in flight (the fleet holds); "
             "5 flown, but a drone settled farther than 0.5 m from its goal (not arrived); "
+            "6 safety violation: two drones measured closer than R (the fleet held); "
             "130 interrupted (the fleet holds)."
         ),
     )
@@ -701,6 +698,8 @@ def fly_demo(
     except OSError as exc:
         raise UsageError(f"demo: {exc}") from None
     data = mission_to_dict(base)
+    if "max_tracking_error" not in base.model_fields_set:
+        data.pop("max_tracking_error", None)  # the tracking budget e is the limit then
     for i, d in enumerate(data["drones"]):  # the mock's vehicle i: system id i + 1, port + i
         d["link"] = f"udpin://127.0.0.1:{port + i}"
         d["system_id"] = i + 1
@@ -721,9 +720,11 @@ def fly_demo(
     async def flight() -> tuple[Any, float | None, list[float | None]]:
         from sitl_mock import MockFleet
 
+        # a 4 m ground grid: the drones take off vertically R + 2e apart (R 2 m, e 0.6 m)
         async with MockFleet(
-            n, speed_factor=speed_factor, base_port=port, origin=origin, model=model
-        ) as fleet:
+            n, speed_factor=speed_factor, base_port=port, origin=origin, model=model,
+            spawn="grid:4",
+        ) as fleet:  # fmt: skip
             rec = fleet.record(rate=50)
             try:
                 result = await fly_mission(
@@ -764,10 +765,16 @@ def fly_demo(
     if lines:
         print("\nreport (from the flight log):")
         print("\n".join(lines))
-    floor = r - DEMO_TRACKING_TOLERANCE
-    print("\nground truth (the mock's true states, fleet frame about the mission origin):")
+    floor = r
+    e = result.tracking_tolerance
+    print("\nseparation, side by side:")
+    if e is not None:
+        print(f"  certified by the plan   >= {r + 2 * e:.3f} m  (R {r:g} m + 2e, e = {e:g} m)")
+    measured = "n/a" if result.min_separation is None else f"{result.min_separation:.3f} m"
+    print(f"  measured (telemetry)    {measured}")
     sep_text = "n/a" if truth_sep is None else f"{truth_sep:.3f} m"
-    print(f"  min separation {sep_text} (R = {r:g} m, must be >= R - tolerance = {floor:g} m)")
+    print(f"  ground truth (the mock) {sep_text}  (must be >= R = {r:g} m)")
+    print("\nground truth (the mock's true states, fleet frame about the mission origin):")
     for d, err in zip(mission.drones, arrival, strict=True):
         print(f"  {d.id}: final distance to goal " + ("n/a" if err is None else f"{err:.3f} m"))
     print(f"flight log: {out_dir / 'flight.jsonl'}\nreport: {out_dir / 'report.png'}")
@@ -782,7 +789,7 @@ def fly_demo(
     if far:
         reasons.append(f"not within {DEMO_ARRIVAL_TOLERANCE:g} m of the goal: {', '.join(far)}")
     if n >= 2 and (truth_sep is None or truth_sep < floor):
-        reasons.append(f"ground-truth min separation {sep_text} < R - {DEMO_TRACKING_TOLERANCE:g}")
+        reasons.append(f"ground-truth min separation {sep_text} < R = {r:g} m")
     if not lines:
         reasons.append("no report")
     if reasons:

@@ -418,8 +418,9 @@ def test_bench_help_reaches_bench(capsys: pytest.CaptureFixture[str]) -> None:
 def test_demo_flies_the_example_against_the_mock(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    """``make demo``: the five-drone example flown against the in-process mock fleet; exit 0
-    only on arrival within 0.5 m and ground-truth separation >= R - tolerance."""
+    """``make demo``: the five-drone example flown against the in-process mock fleet (the
+    fitted PX4 model); exit 0 only on arrival within 0.5 m and ground-truth separation >= R;
+    the certified, measured and true separations side by side."""
     import threading
 
     out_dir = tmp_path / "demo" / "nested"
@@ -442,9 +443,13 @@ def test_demo_flies_the_example_against_the_mock(
     summary = (out_dir / "summary.txt").read_text()
     assert "paper_ex2_five_drones (5 drones)" in summary and "min separation" in summary
     out = captured.out
-    assert "demo: OK" in out and "ground truth" in out
-    sep = float(re.search(r"ground truth.*\n  min separation ([0-9.]+) m", out).group(1))
-    assert sep >= 2.0 - cli.DEMO_TRACKING_TOLERANCE
+    assert "demo: OK" in out and "(px4 model)" in out
+    certified = float(re.search(r"certified by the plan +>= ([0-9.]+) m", out).group(1))
+    e = float(re.search(r"\(R 2 m \+ 2e, e = ([0-9.]+) m\)", out).group(1))
+    assert certified == pytest.approx(2.0 + 2 * e) and 0 < e <= 0.6
+    measured = float(re.search(r"measured \(telemetry\) +([0-9.]+) m", out).group(1))
+    sep = float(re.search(r"ground truth \(the mock\) ([0-9.]+) m", out).group(1))
+    assert sep >= 2.0 and measured >= 2.0  # the promise: R in the air, not only on paper
     finals = [float(x) for x in re.findall(r"final distance to goal ([0-9.]+) m", out)]
     assert len(finals) == 5 and max(finals) < 0.5
 

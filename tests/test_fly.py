@@ -36,7 +36,8 @@ from sitl_mock import MockFleet, free_port_block, min_separation
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "paper_ex2_five_drones.yaml"
 SPEED = 5.0
-FAST = dict(estimate_delay=0.2, spool_up=0.2, model="ideal")
+# a 4 m ground grid: drones that take off vertically stand R + 2e apart (R 2 m, e <= 0.6 m)
+FAST = dict(estimate_delay=0.2, spool_up=0.2, spawn="grid:4")
 ORIGIN = (47.397742, 8.545594, 488.0)
 # The mock tracks the setpoints' position + velocity + acceleration closely; what the ground
 # truth may lose against the certified separation R.
@@ -60,6 +61,9 @@ def example_data(port: int, n: int = 5) -> dict[str, Any]:
     data = yaml.safe_load(EXAMPLE.read_text())
     data["drones"] = data["drones"][:n]
     data["origin"] = dict(zip(("lat", "lon", "alt"), ORIGIN, strict=True))
+    # sped up 5x on a shared machine, the ground's own latency counts 5x: the PX4 model then
+    # strays up to ~0.65 m (0.4 m on a quiet machine), so the tests budget e = 0.8 m
+    data["limits"]["tracking_tolerance"] = 0.8
     for i, d in enumerate(data["drones"]):
         d["link"] = f"udpin://127.0.0.1:{port + i}"
         d["system_id"] = i + 1
@@ -181,7 +185,7 @@ def test_infeasible_mission_nothing_armed(tmp_path: Path, capsys: Any) -> None:
 
     assert run(main()) == EXIT_NO_PLAN
     err = capsys.readouterr().err
-    assert "no plan for the mission" in err and "safety distance" in err
+    assert "no plan for the mission" in err and "R + 2e" in err  # R and the tracking budget
 
 
 def test_missing_drone_clear_error_nothing_armed(tmp_path: Path, capsys: Any) -> None:
@@ -242,7 +246,7 @@ def test_drone_origin_too_far_refused() -> None:
         port = free_port_block(1)
         mission = parse_mission(example_data(port, 1))
         async with MockFleet(
-            1, speed_factor=SPEED, base_port=port, origin=ORIGIN, spawn=[(50.0, 0.0)], **FAST
+            1, speed_factor=SPEED, base_port=port, origin=ORIGIN, **{**FAST, "spawn": [(50.0, 0.0)]}
         ) as fleet:
             result = await fly_mission(
                 mission, config(max_origin_distance=20.0), say=lambda s: None

@@ -154,8 +154,13 @@ def ardupilot_mission(port: int, n: int) -> Any:
 ARDUPILOT_SPEED = 3.0
 
 
-def ardupilot_fleet(n: int, port: int, speed: float = ARDUPILOT_SPEED, **kw: Any) -> MockFleet:
+def ardupilot_fleet(
+    n: int, port: int, speed: float = ARDUPILOT_SPEED, spawn_override: str | None = None
+) -> MockFleet:
     """``n`` ArduPilot-SITL-like vehicles, TCP servers on ``port + 10 i``, about ORIGIN."""
+    kw: dict[str, Any] = {**FAST}
+    if spawn_override is not None:
+        kw["spawn"] = spawn_override
     return MockFleet(
         n,
         flavor="ardupilot",
@@ -163,7 +168,6 @@ def ardupilot_fleet(n: int, port: int, speed: float = ARDUPILOT_SPEED, **kw: Any
         speed_factor=speed,
         base_port=port,
         origin=ORIGIN,
-        **FAST,
         **kw,
     )
 
@@ -226,7 +230,7 @@ def test_ardupilot_too_close_for_vertical_takeoff_refused() -> None:
         n = 2
         port = free_port_block(n, step=10)
         mission = ardupilot_mission(port, n)
-        async with ardupilot_fleet(n, port, speed=SPEED, spawn="grid:1") as fleet:
+        async with ardupilot_fleet(n, port, speed=SPEED, spawn_override="grid:1") as fleet:
             result = await fly_mission(mission, config(), say=lambda s: None)
             assert result.status == EXIT_NOT_READY
             assert "vertical NAV_TAKEOFF" in result.reason

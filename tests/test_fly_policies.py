@@ -325,7 +325,7 @@ def test_drones_spawned_at_different_geodetic_places() -> None:
         mission = parse_mission(data)
         spawn = [[dn - 9.0, de + 9.0], [dn + 10.0, de - 8.0], [dn + 2.0, de + 12.0]]
         async with MockFleet(
-            n, speed_factor=SPEED, base_port=port, origin=ORIGIN, spawn=spawn, **FAST
+            n, speed_factor=SPEED, base_port=port, origin=ORIGIN, **{**FAST, "spawn": spawn}
         ) as fleet:
             rec = fleet.record(rate=50)
             result = await fly_mission(mission, config(), say=lambda s: None)

@@ -66,7 +66,8 @@ def _independent(lines: list[dict[str, Any]]) -> dict[str, Any]:
         err = np.linalg.norm(pos[follow] - tr.position(t[follow]), axis=-1)
         out["tracking"][tr.id] = float(err.max())
         states = [x for x in lines if x["kind"] == "state" and x["drone"] == tr.id]
-        i = next(j for j, x in enumerate(states) if x["stage"] == "arrived")
+        # the arrival is measured when settling at the goal ends (then "arrived" or not)
+        i = next(j for j, x in enumerate(states) if x["stage"] == "settling at goal")
         t_left = states[i + 1]["t"]
         last = max((x for x in tel if x["t"] < t_left), key=lambda x: x["t"])
         p_last = np.array([last["fields"][a] for a in "xyz"]) + offset

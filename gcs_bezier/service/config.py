@@ -19,6 +19,7 @@ __all__ = [
     "EXIT_INTERRUPTED",
     "EXIT_NOT_READY",
     "EXIT_NOT_ARRIVED",
+    "EXIT_SAFETY",
     "EXIT_NO_PLAN",
     "EXIT_OK",
     "EXIT_USAGE",
@@ -32,6 +33,7 @@ __all__ = [
 
 EXIT_OK, EXIT_NO_PLAN, EXIT_USAGE, EXIT_NOT_READY, EXIT_ABORTED = 0, 1, 2, 3, 4
 EXIT_NOT_ARRIVED = 5  # the flight ended, but a drone settled farther than arrival_tolerance
+EXIT_SAFETY = 6  # two drones were measured closer than R: a safety violation (the fleet held)
 EXIT_INTERRUPTED = 130
 
 Say = Callable[[str], None]
@@ -102,7 +104,7 @@ class FlightConfig:
     ground_system_id: int = 255
     signing_key: bytes | None = None  # 32-byte MAVLink 2 signing key (None: no signing)
     allow_unsigned: bool = False  # with a key: accept unsigned messages too
-    lag_compensation: bool = False  # send setpoints ahead by the flavor's lag (service/lag.py)
+    lag_compensation: bool = True  # send setpoints ahead by the flavor's lag (service/lag.py)
     #: PX4's takeoff: "autopilot" (NAV_TAKEOFF, then the plan from where the drones hover) or
     #: "offboard" (a certified climb from the ground: PX4 leaves the ground 2.5-3.3 s after
     #: arming, while the plan's climb has begun, and strays up to 2.5 m from it)
@@ -168,6 +170,7 @@ class FlightResult:
     plan: Plan | None = None
     mission_start: float | None = None  # plan time at which the mission's own plan begins
     flight_time: float | None = None  # wall s from the clock start to the end
+    tracking_tolerance: float | None = None  # the budget e the plans were certified with
 
     @property
     def ok(self) -> bool:

@@ -54,6 +54,7 @@ from .config import (
     EXIT_NOT_ARRIVED,
     EXIT_NOT_READY,
     EXIT_OK,
+    EXIT_SAFETY,
     EXIT_USAGE,
     DroneSummary,
     FlightConfig,
@@ -62,7 +63,7 @@ from .config import (
     Say,
     Stage,
 )
-from .lag import setpoint_lead
+from .lag import DEFAULT_TRACKING_TOLERANCE, setpoint_lead
 from .log import FlightLog
 from .plans import concat_plans, plan_between, plan_or_fail, sub_mission
 from .status import DroneRow, FleetStatus, StatusDisplay
@@ -70,6 +71,7 @@ from .vehicle_limits import check_limits, clamped, read_vehicle_limits
 
 MIN_POSITION_TIMEOUT = 0.3  # wall s: a busy event loop must not look like a silent link
 PREARM_WAIT = 5.0  # wall s a ready drone may take to pass its arming checks
+POSITION_MSG_ID = 32  # LOCAL_POSITION_NED
 MONITOR_PERIOD = 0.05  # wall s between checks of links, modes, geofence and separation
 # each flavor's timeout after which a vehicle stops by itself when setpoints stop coming
 SETPOINT_LOSS_PARAM = {Flavor.PX4: "COM_OF_LOSS_T", Flavor.ARDUPILOT: "GUID_TIMEOUT"}
@@ -96,7 +98,14 @@ class FlightService:
         say: Say | None = None,
     ) -> None:
         self.mission = mission
+        # a tracking limit the user gave; otherwise the tracking budget e is the limit
+        self._explicit_tracking_limit = (
+            config is not None and config.max_tracking_error is not None
+        ) or "max_tracking_error" in mission.model_fields_set
         self.config = (config or FlightConfig()).resolved(mission)
+        self.tracking_tolerance: float | None = None  # e (after preflight)
+        self.tracking_limit = float(self.config.max_tracking_error or math.inf)
+        self.safety_violation = False
         self._print = say or (lambda line: print(line, flush=True))
         self.log = FlightLog(self.config.log_dir)
         self.frame: FleetFrame | None = None
@@ -184,6 +193,7 @@ class FlightService:
             await self._connect()
             self._preflight()
             await self._check_vehicle_limits()
+            self._resolve_budget()
             await self._check_failsafes()
             await self._plan(airborne=self.airborne_start)
             if self.config.dry_run:
@@ -200,6 +210,11 @@ class FlightService:
             raise
         finally:
             await self._shutdown()
+        if self.safety_violation and status != EXIT_SAFETY:
+            # whatever came after it (even arrival), the flight broke its promise
+            status, reason = EXIT_SAFETY, "; ".join(
+                x for x in ("safety violation (measured separation below R)", reason) if x
+            )
         result = FlightResult(
             status=status,
             reason=reason,
@@ -217,6 +232,7 @@ class FlightService:
             plan=self.plan,
             mission_start=self.mission_start if self.plan is not None else None,
             flight_time=flight_time,
+            tracking_tolerance=self.tracking_tolerance,
         )
         self.log.write("summary", lines=result.lines(self.mission.limits.safety_distance))
         self.log.close()
@@ -270,6 +286,11 @@ class FlightService:
                 raise FlightError(EXIT_USAGE, f"{d.id}: {exc}") from None
             agent = DroneAgent(i, d, link, self.say, self.log)
             link.conn.add_handler(lambda m, drone=d.id: self.log.telemetry(drone, m))
+            link.conn.add_handler(
+                lambda m, a=agent: self._on_position(a)
+                if m.get_msgId() == POSITION_MSG_ID
+                else None
+            )
             self.agents.append(agent)
         for a in self.agents:
             try:
@@ -369,6 +390,32 @@ class FlightService:
             raise FlightError(
                 EXIT_NOT_READY, "\n  ".join(["preflight failed: vehicle limits:", *problems])
             )
+
+    def _resolve_budget(self) -> None:
+        """The tracking budget e: the mission's ``limits.tracking_tolerance``, else what the
+        fleet's autopilot tracks to (service/lag.py). Plans are certified R + 2e apart; a
+        drone measured farther than e from its plan makes the fleet hold."""
+        assert self.flavor is not None
+        lim = self.mission.limits
+        e = lim.tracking_tolerance
+        source = "the mission's"
+        if e is None:
+            e = DEFAULT_TRACKING_TOLERANCE.get(self.flavor, 0.5)
+            source = f"the {self.flavor.value} default"
+            self.mission = self.mission.model_copy(
+                update={"limits": lim.model_copy(update={"tracking_tolerance": e})}
+            )
+        self.tracking_tolerance = float(e)
+        if not self._explicit_tracking_limit and e > 0:
+            self.tracking_limit = float(e)
+        r = float(lim.safety_distance)
+        self.say(
+            f"tracking budget e = {e:g} m ({source}): plans certified {r + 2 * e:g} m apart "
+            f"(R {r:g} m + 2e); the fleet holds when a drone is {self.tracking_limit:g} m off "
+            "its plan, and a measured separation below R is a safety violation"
+        )
+        self.log.write("budget", safety_distance=r, tracking_tolerance=e,
+                       tracking_limit=self.tracking_limit)  # fmt: skip
 
     def loss_detection_time(self) -> float:
         """Sim seconds from a drone's last position to the fleet holding, at worst."""
@@ -523,10 +570,15 @@ class FlightService:
         every drone above ``floor`` (its largest local down; default: ``min_transit_altitude``
         up); ``floor_down`` lowers the geofence floor (:func:`~.plans.sub_mission`)."""
         m = self.mission
+        ceiling_down = None
         if floor is None:
             floor = np.full(len(self.agents), -self.config.min_transit_altitude)
+            # a geofence floor near the ground would let the piece dip below the transit
+            # altitude: keep its floor above it (the budget shrinks the fence by e again)
+            e = self.tracking_tolerance or 0.0
+            ceiling_down = float(np.min(self._ground_down() + floor)) + e
         plan = await asyncio.to_thread(
-            plan_between, m, what, f"{m.name}-{label}", starts, goals, floor_down
+            plan_between, m, what, f"{m.name}-{label}", starts, goals, floor_down, ceiling_down
         )
         self._check_floor(plan, floor, label)
         return plan
@@ -558,8 +610,40 @@ class FlightService:
         local = self.frame.to_drone_local(pos, a.origin, a.projection)
         a.link.send_setpoint_local_ned(a.link.boot_ms(), local, vel, acc)
         self.log.write("setpoint", drone, t_plan=t, fleet=pos, local=local, vel=vel, acc=acc)
+
+    def _on_position(self, a: DroneAgent) -> None:
+        """Every LOCAL_POSITION_NED, where it arrives: tracking against the plan and the
+        separation from the others at the instant it was measured."""
         if a.stage is Stage.FOLLOWING:
             self._measure_tracking(a)
+        if self._monitoring:
+            self._check_separation(a)
+
+    def _check_separation(self, a: DroneAgent) -> None:
+        """The distance from ``a`` (as it measured itself) to every other drone at that instant;
+        below R: a safety violation, the fleet holds, the exit status says so."""
+        assert self.frame is not None
+        st = a.link.state
+        p = a.fleet_position(self.frame)
+        if p is None or st.position_measured is None or len(self.agents) < 2:
+            return
+        others = [b for b in self.agents if b is not a]
+        q = [b.fleet_position_at(self.frame, st.position_measured, self.config.speed_factor)
+             for b in others]  # fmt: skip
+        known = [(b, x) for b, x in zip(others, q, strict=True) if x is not None]
+        if not known:
+            return
+        dist = np.linalg.norm(np.array([x for _b, x in known]) - p, axis=1)
+        k = int(np.argmin(dist))
+        d = float(dist[k])
+        self.min_separation = min(self.min_separation, d)
+        r = float(self.mission.limits.safety_distance)
+        if d < r and not self.safety_violation:
+            self.safety_violation = True
+            b = known[k][0]
+            why = f"safety violation: {a.id} and {b.id} measured {d:.2f} m apart < R = {r:g} m"
+            self.log.write("safety", a.id, other=b.id, distance=d, safety_distance=r)
+            self.request_abort(why, EXIT_SAFETY)
 
     def _measure_tracking(self, a: DroneAgent) -> None:
         """|measured - planned| at the instant the vehicle measured (its boot clock), once per
@@ -581,8 +665,8 @@ class FlightService:
         a.tracking_error = err
         a.max_tracking_error = max(a.max_tracking_error, err)
         self.log.write("tracking", a.id, t_plan=t, error=err)
-        limit = self.config.max_tracking_error
-        if limit is not None and err > limit and self._monitoring:
+        limit = self.tracking_limit
+        if err > limit and self._monitoring:
             a.set_stage(Stage.FAILED, f"tracking error {err:.2f} m > {limit:g} m")
             self.request_abort(f"{a.id}: tracking error {err:.2f} m > {limit:g} m")
 

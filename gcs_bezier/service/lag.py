@@ -16,6 +16,11 @@ from __future__ import annotations
 
 from ..link import Flavor
 
+#: flavor -> the tracking budget e (m) a mission gets when it gives none: what the flavor's
+#: recorded tracking allows at the examples' speeds (docs/benchmarks.md, "Tracking"; PX4 with
+#: the lead: 0.35-0.43 m on the fitted model; ArduCopter within its limits: 0.21-0.25 m)
+DEFAULT_TRACKING_TOLERANCE: dict[Flavor, float] = {Flavor.PX4: 0.6, Flavor.ARDUPILOT: 0.3}
+
 #: flavor -> (horizontal, vertical) lead, seconds of plan time
 SETPOINT_LEAD: dict[Flavor, tuple[float, float]] = {
     Flavor.PX4: (0.30, 0.15),

@@ -12,7 +12,12 @@ from ..plan import BezierSegment, Plan, Trajectory
 from ..planner.fleet import PlanResult, plan_mission
 from .config import EXIT_NO_PLAN, FlightError
 
-__all__ = ["concat_plans", "plan_between", "plan_or_fail", "sub_mission"]
+__all__ = ["TRANSIT_LIMITS", "concat_plans", "plan_between", "plan_or_fail", "sub_mission"]
+
+#: share of the mission's v_max / a_max the climb and the transition are planned with: they
+#: are not the mission, and a vehicle that lags its setpoints strays farther from a plan at
+#: its limits (on the fitted PX4 model, a transition at a_max strayed 0.65 m, at half 0.4 m)
+TRANSIT_LIMITS = 0.5
 
 
 def concat_plans(name: str, plans: Sequence[Plan]) -> Plan:
@@ -39,21 +44,28 @@ def sub_mission(
     starts: np.ndarray,
     goals: np.ndarray,
     floor_down: float | None = None,
+    ceiling_down: float | None = None,
 ) -> Mission:
-    """The mission with other start and goal positions (at rest) and minimum time.
+    """The mission with other start and goal positions (at rest), minimum time and
+    :data:`TRANSIT_LIMITS` of its speed and acceleration limits.
 
     ``floor_down``: lower the geofence floor (largest z, NED) to at least this, for the climb
-    from the ground below it. A MissionError if a start or goal is outside the geofence.
+    from the ground below it; ``ceiling_down``: raise it to at most this (a transition kept
+    above its minimum altitude). A MissionError if a start or goal is outside the geofence.
     """
     data = mission_to_dict(mission)
     data["name"] = name
     data["planner"]["duration"] = "min"
+    for key in ("v_max", "a_max"):
+        data["limits"][key] = [float(x) * TRANSIT_LIMITS for x in data["limits"][key]]
     for d, s, g in zip(data["drones"], starts, goals, strict=True):
         d["start"] = {"position": [float(x) for x in s]}
         d["goal"] = {"position": [float(x) for x in g]}
     fence = data.get("geofence")
     if fence and floor_down is not None:
         fence["max"] = [*fence["max"][:2], max(float(fence["max"][2]), float(floor_down))]
+    if fence and ceiling_down is not None:
+        fence["max"] = [*fence["max"][:2], min(float(fence["max"][2]), float(ceiling_down))]
     return parse_mission(data, f"<{name}>")
 
 
@@ -64,11 +76,12 @@ def plan_between(
     starts: np.ndarray,
     goals: np.ndarray,
     floor_down: float | None = None,
+    ceiling_down: float | None = None,
 ) -> Plan:
     """The certified minimum-time plan of :func:`sub_mission`, or a FlightError saying why not
     (a start or goal outside the geofence included); ``what`` names it in that message."""
     try:
-        sub = sub_mission(mission, name, starts, goals, floor_down)
+        sub = sub_mission(mission, name, starts, goals, floor_down, ceiling_down)
     except MissionError as exc:
         raise FlightError(EXIT_NO_PLAN, f"no plan for the {what}: {exc}") from None
     return plan_or_fail(plan_mission(sub), what)

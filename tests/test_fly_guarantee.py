@@ -1,0 +1,91 @@
+"""Separation in the air: the tracking budget e holds the fleet before two drones come closer
+than R, and a measured separation below R is a safety violation with its own exit status.
+Flown on the mock's fitted PX4 model (it lags and strays like PX4 SITL); ground truth from the
+mock, never from the service."""
+
+from __future__ import annotations
+
+import asyncio
+
+from test_fly import FAST, ORIGIN, SPEED, config, example_data, run
+
+from gcs_bezier.mission import parse_mission
+from gcs_bezier.service import EXIT_ABORTED, EXIT_SAFETY, FlightService
+from sitl_mock import MockFleet, free_port_block, min_separation
+
+
+async def _following(service: FlightService, flight: asyncio.Task, t: float) -> None:
+    while service.stream is None or (service.stream.mission_time() or -1.0) < t:
+        if flight.done():
+            raise AssertionError(f"the flight ended before t = {t}: {flight.result()}")
+        await asyncio.sleep(0.01)
+
+
+def test_a_slowed_drone_makes_the_fleet_hold_before_separation_is_lost() -> None:
+    """Mid-flight d2's speed limit drops to 0.5 m/s (a vehicle that cannot keep up): it falls
+    behind its plan, the service sees it more than e from the plan on its own position
+    messages and holds the fleet; the true separation never goes below R."""
+
+    async def main() -> None:
+        n = 3
+        port = free_port_block(n)
+        mission = parse_mission(example_data(port, n))
+        lines: list[str] = []
+        async with MockFleet(n, speed_factor=SPEED, base_port=port, origin=ORIGIN, **FAST) as fleet:
+            rec = fleet.record(rate=50)
+            service = FlightService(mission, config(), say=lines.append)
+            flight = asyncio.create_task(service.run())
+            await _following(service, flight, service.mission_start + 0.5)
+            slow = fleet.vehicles[1]
+            slow.params["MPC_XY_VEL_MAX"] = 0.5
+            slow.physics.apply_params(slow.params)
+            result = await flight
+            rec.close()
+            e = service.tracking_tolerance
+            assert e == 0.8  # the tests' budget (test_fly.example_data)
+            assert result.status == EXIT_ABORTED, result.reason
+            assert "d2: tracking error" in result.reason and f"> {e:g} m" in result.reason
+            r = mission.limits.safety_distance
+            assert min_separation(rec.rows, n) >= r  # ground truth, the whole flight
+            assert any("tracking budget e" in line for line in lines)
+
+    run(main())
+
+
+def test_separation_below_r_is_a_safety_violation_exit_6() -> None:
+    """With the tracking limit lifted (50 m, given explicitly) and d1 slowed to a crawl, d2
+    flies to where d1 should have left: the service measures them closer than R on a
+    position message, the fleet holds, and the flight ends with exit 6 (not 0, not 4)."""
+
+    async def main() -> None:
+        n = 2
+        port = free_port_block(n)
+        data = example_data(port, n)
+        # above the mock's 4 m ground grid: d1 leaves where d2 is going
+        data["drones"][0].update(start={"position": [0.0, 0.0, -5.0]},
+                                 goal={"position": [0.0, -8.0, -5.0]})  # fmt: skip
+        data["drones"][1].update(start={"position": [0.0, 4.0, -5.0]},
+                                 goal={"position": [0.0, 0.0, -5.0]})  # fmt: skip
+        mission = parse_mission(data)
+        lines: list[str] = []
+        async with MockFleet(n, speed_factor=SPEED, base_port=port, origin=ORIGIN, **FAST) as fleet:
+            rec = fleet.record(rate=50)
+            service = FlightService(mission, config(max_tracking_error=50.0), say=lines.append)
+            flight = asyncio.create_task(service.run())
+            await _following(service, flight, service.mission_start + 0.2)
+            slow = fleet.vehicles[0]
+            slow.params["MPC_XY_VEL_MAX"] = 0.1
+            slow.physics.apply_params(slow.params)
+            result = await flight
+            rec.close()
+            r = mission.limits.safety_distance
+            assert result.status == EXIT_SAFETY, result.reason
+            assert "safety violation" in result.reason and "< R = 2 m" in result.reason
+            assert any("safety violation" in line for line in lines)
+            # the service's measured minimum is below R, as the truth was when it held
+            assert result.min_separation is not None and result.min_separation < r
+            assert min_separation(rec.rows, n) < r
+            for v in fleet.vehicles:
+                assert v.armed and v.mode == "AUTO.LOITER"  # held, not left flying its plan
+
+    run(main())
