@@ -234,10 +234,12 @@ def _add_fly_parser(sub: Any) -> None:
         "instead of refusing the mission (preflight reads them)",
     )
     f.add_argument(
-        "--lag-compensation",
-        action="store_true",
-        help="send each drone's setpoints ahead of the mission clock by its autopilot's "
-        "recorded lag (PX4 0.30 s horizontal, 0.15 s vertical; ArduPilot none)",
+        "--no-lag-compensation",
+        dest="lag_compensation",
+        action="store_false",
+        help="send the plan as it is, not ahead of the mission clock by each autopilot's "
+        "recorded lag (by default PX4's setpoints lead by 0.30 s horizontally and 0.15 s "
+        "vertically; ArduPilot's by nothing)",
     )
     f.add_argument("--log", metavar="DIR", help="write the JSON-lines flight log into DIR")
     f.add_argument(

@@ -4,10 +4,11 @@ compensation.
 
 Each example mission is flown by the flight service (``fly_mission``) against an in-process
 mock fleet of the given vehicle model (PX4 flavor over UDP; the fitted ``px4`` model, the
-fitted ``ardupilot`` model, or ``ideal``), with the tracking limit raised so that every flight
-runs to its end. The tracking error is then measured from the flight log by ``gcs-bezier
-report``'s own analysis (each LOCAL_POSITION_NED against the plan at the instant the vehicle
-took it, while following): the maximum and the 99th percentile over every drone, and the
+fitted ``ardupilot`` model, or ``ideal``), as ``gcs-bezier fly`` flies it (the vehicles' own
+limits, the flavor's tracking budget e, PX4's own takeoff), with the tracking limit raised so
+that every flight runs to its end. The tracking error is then measured from the flight log by
+``gcs-bezier report``'s own analysis (each LOCAL_POSITION_NED against the plan at the instant
+the vehicle took it, while following): the maximum and the 99th percentile over every drone, and the
 tracking budget ``e`` that would have covered the flight (the maximum, rounded up to 5 cm).
 
     python scripts/bench_tracking.py                          # px4 and ardupilot models
@@ -32,7 +33,7 @@ sys.path.insert(0, str(ROOT))
 
 from gcs_bezier.bench import machine_line  # noqa: E402
 from gcs_bezier.mission import parse_mission  # noqa: E402
-from gcs_bezier.report import analyse  # noqa: E402
+from gcs_bezier.report import ReportError, analyse  # noqa: E402
 from gcs_bezier.service import FlightConfig, fly_mission  # noqa: E402
 from sitl_mock import MockFleet, free_port_block  # noqa: E402
 
@@ -56,8 +57,9 @@ async def fly(
     o = data.setdefault("origin", ORIGIN)
     mission = parse_mission(data, example)
     async with MockFleet(
-        n, speed_factor=SPEED, base_port=port, origin=(o["lat"], o["lon"], o["alt"]), model=model
-    ):
+        n, speed_factor=SPEED, base_port=port, origin=(o["lat"], o["lon"], o["alt"]),
+        model=model, spawn="grid:4",
+    ):  # fmt: skip
         result = await fly_mission(
             mission,
             FlightConfig(
@@ -65,11 +67,16 @@ async def fly(
                 connect_timeout=20.0,
                 max_tracking_error=50.0,
                 lag_compensation=compensate,
+                clamp_limits=True,  # within each vehicle's own limits, as the service flies
                 log_dir=out,
             ),
             say=lambda line: None,
         )
-    report = analyse(out)
+    try:
+        report = analyse(out)
+    except ReportError as exc:  # the flight never reached the mission clock
+        print(f"{example} ({model}): exit {result.status}: {result.reason} ({exc})", flush=True)
+        return result.status, np.zeros(0), np.zeros(0)
     start = result.mission_start if result.mission_start is not None else math.inf
     every = [tr.tracking for tr in report.tracks]
     mission = [tr.tracking[tr.tracking_t >= start] for tr in report.tracks]

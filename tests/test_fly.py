@@ -36,7 +36,7 @@ from sitl_mock import MockFleet, free_port_block, min_separation
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "paper_ex2_five_drones.yaml"
 SPEED = 5.0
-# a 4 m ground grid: drones that take off vertically stand R + 2e apart (R 2 m, e <= 0.6 m)
+# a 4 m ground grid: drones that take off vertically stand R + 2e apart (R 2 m, e <= 0.9 m)
 FAST = dict(estimate_delay=0.2, spool_up=0.2, spawn="grid:4")
 ORIGIN = (47.397742, 8.545594, 488.0)
 # The mock tracks the setpoints' position + velocity + acceleration closely; what the ground
@@ -62,8 +62,8 @@ def example_data(port: int, n: int = 5) -> dict[str, Any]:
     data["drones"] = data["drones"][:n]
     data["origin"] = dict(zip(("lat", "lon", "alt"), ORIGIN, strict=True))
     # sped up 5x on a shared machine, the ground's own latency counts 5x: the PX4 model then
-    # strays up to ~0.65 m (0.4 m on a quiet machine), so the tests budget e = 0.8 m
-    data["limits"]["tracking_tolerance"] = 0.8
+    # strays up to ~0.85 m (0.4 m on a quiet machine), so the tests budget e = 0.9 m
+    data["limits"]["tracking_tolerance"] = 0.9
     for i, d in enumerate(data["drones"]):
         d["link"] = f"udpin://127.0.0.1:{port + i}"
         d["system_id"] = i + 1

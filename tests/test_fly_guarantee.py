@@ -42,7 +42,7 @@ def test_a_slowed_drone_makes_the_fleet_hold_before_separation_is_lost() -> None
             result = await flight
             rec.close()
             e = service.tracking_tolerance
-            assert e == 0.8  # the tests' budget (test_fly.example_data)
+            assert e == 0.9  # the tests' budget (test_fly.example_data)
             assert result.status == EXIT_ABORTED, result.reason
             assert "d2: tracking error" in result.reason and f"> {e:g} m" in result.reason
             r = mission.limits.safety_distance

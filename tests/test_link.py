@@ -585,3 +585,25 @@ def test_timesync_places_measurements_without_the_network_delay() -> None:
                 assert delay == pytest.approx(0.08, abs=0.02)
 
     run(main(), timeout=20.0)
+
+
+def test_ardupilot_takeoff_confirmed_with_the_recorded_spool_up_at_real_time() -> None:
+    """Real time and the recorded NAV_TAKEOFF timing (landed state TAKEOFF 3.35 s after the
+    ACK): the takeoff is confirmed, not given up after the 3 s other confirmations wait."""
+
+    async def main() -> None:
+        port = free_port_block(1, 10)
+        fleet = MockFleet(1, flavor="ardupilot", transport="tcp", base_port=port,
+                          speed_factor=1, estimate_delay=0.2, model="ideal")  # fmt: skip
+        async with fleet:
+            link = DroneLink(f"tcp://127.0.0.1:{port}", clock_rate=1.0)
+            async with link:
+                await link.wait_ready(5)
+                assert (await link.set_mode("guided")).ok
+                assert (await link.arm()).ok
+                t0 = time.monotonic()
+                res = await link.takeoff(2.5)
+                assert res.ok, res
+                assert time.monotonic() - t0 > link.confirm_timeout  # it did need the longer wait
+
+    run(main(), timeout=30)

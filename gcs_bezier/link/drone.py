@@ -87,6 +87,10 @@ def _vec3(v: Vec3, name: str) -> tuple[float, float, float]:
     return out
 
 
+#: s (vehicle time) to see a NAV_TAKEOFF take effect: ArduCopter reports the landed state
+#: TAKEOFF 3.0-3.4 s after the ACK and leaves the ground 3.8 s after it (recorded)
+TAKEOFF_CONFIRM = 8.0
+
 class DroneLink:
     """One drone: connection, ground heartbeat, telemetry state, commands, setpoints.
 
@@ -134,6 +138,7 @@ class DroneLink:
         self.auto_rates = auto_rates
         self.rates_wanted: dict[int, float] = dict(DEFAULT_RATES if rates is None else rates)
         self.confirm_timeout = confirm_timeout
+        self.clock_rate = clock_rate
         self.link_timeout = link_timeout
         self.rate_results: dict[str, CommandResult] = {}
         self.used_data_streams = False
@@ -520,6 +525,8 @@ class DroneLink:
                 return m.z < z0 - 0.3
             return False
 
+        if timeout is None:  # vehicle seconds, as recorded, at the link's clock rate
+            timeout = max(self.confirm_timeout, TAKEOFF_CONFIRM / self.clock_rate)
         return await self._confirmed(
             M.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, nan, nan, nan, alt), climbing, "takeoff", timeout
         )

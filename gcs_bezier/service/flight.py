@@ -580,7 +580,10 @@ class FlightService:
         plan = await asyncio.to_thread(
             plan_between, m, what, f"{m.name}-{label}", starts, goals, floor_down, ceiling_down
         )
-        self._check_floor(plan, floor, label)
+        if ceiling_down is None:
+            self._check_floor(plan, floor, label)
+        # else the exact checker certified the piece inside the geofence floor (its control
+        # points may come lower: the hull is conservative, the curve is not)
         return plan
 
     def _ground_down(self) -> np.ndarray:
@@ -811,6 +814,9 @@ class FlightService:
         """Start the mission clock, follow the plan, settle at the goals: True on arrival,
         False on an abort (the fleet's setpoints frozen)."""
         assert self.stream is not None and self.plan is not None and self._abort is not None
+        self._check_at_start()
+        if self._abort.is_set():
+            return False
         self._t_clock = self.stream.start()
         self._monitoring = True
         for a in self.agents:
@@ -824,6 +830,24 @@ class FlightService:
             if not await self._sleep_sim(self.config.settle_time):
                 self._measure_arrival()
         return not self._abort.is_set()
+
+    def _check_at_start(self) -> None:
+        """The mission clock starts only with every drone within e of its start state (it has
+        been holding there for the start hold); otherwise the fleet holds."""
+        assert self.frame is not None and self.plan is not None
+        e = self.tracking_tolerance
+        if not e or self.stream is None or self.stream.started:
+            return
+        for a in self.agents:
+            p = a.fleet_position(self.frame)
+            start = self.plan.trajectory(a.id).position(self.plan.trajectory(a.id).t_start)
+            if p is not None and float(np.linalg.norm(p - start)) > e:
+                d = float(np.linalg.norm(p - start))
+                self.request_abort(
+                    f"{a.id} is {d:.2f} m from its start state (> e = {e:g} m): the mission "
+                    "clock does not start"
+                )
+                return
 
     async def _after_abort(self) -> bool:
         """The fleet holds; apply the policies. A lost link that comes back within

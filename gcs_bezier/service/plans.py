@@ -18,6 +18,7 @@ __all__ = ["TRANSIT_LIMITS", "concat_plans", "plan_between", "plan_or_fail", "su
 #: are not the mission, and a vehicle that lags its setpoints strays farther from a plan at
 #: its limits (on the fitted PX4 model, a transition at a_max strayed 0.65 m, at half 0.4 m)
 TRANSIT_LIMITS = 0.5
+FAR = 1.0e3  # m: the walls of a geofence that is only a floor (farther than any fleet flies)
 
 
 def concat_plans(name: str, plans: Sequence[Plan]) -> Plan:
@@ -64,7 +65,9 @@ def sub_mission(
     fence = data.get("geofence")
     if fence and floor_down is not None:
         fence["max"] = [*fence["max"][:2], max(float(fence["max"][2]), float(floor_down))]
-    if fence and ceiling_down is not None:
+    if ceiling_down is not None:
+        if not fence:  # a floor only: far walls, the planner keeps the piece above it
+            fence = data["geofence"] = {"min": [-FAR] * 3, "max": [FAR, FAR, FAR]}
         fence["max"] = [*fence["max"][:2], min(float(fence["max"][2]), float(ceiling_down))]
     return parse_mission(data, f"<{name}>")
 
