@@ -31,6 +31,8 @@ class DroneAgent:
         self.tracking_error: float | None = None  # m, the latest sample
         self.hands_off = False  # it left offboard by itself: never commanded again
         self.arrival_error: float | None = None
+        self._fleet_key: tuple[Any, ...] | None = None  # (position, origin, frame) converted
+        self._fleet_pos: np.ndarray | None = None
         self._say = say
         self._log = log
 
@@ -63,8 +65,14 @@ class DroneAgent:
         return pos + np.asarray(st.velocity, dtype=float) * dt
 
     def fleet_position(self, frame: FleetFrame) -> np.ndarray | None:
-        """The measured position in the fleet frame (None before any LOCAL_POSITION_NED)."""
+        """The measured position in the fleet frame (None before any LOCAL_POSITION_NED),
+        converted once per position message: every other drone's sample asks for it."""
         pos = self.link.state.position
         if pos is None or self.origin is None:
             return None
-        return frame.to_fleet(pos, self.origin, self.projection)
+        key = (pos, self.origin, frame)
+        old = self._fleet_key
+        if old is None or any(a is not b for a, b in zip(key, old, strict=True)):
+            self._fleet_key = key
+            self._fleet_pos = frame.to_fleet(pos, self.origin, self.projection)
+        return self._fleet_pos
