@@ -1,5 +1,9 @@
 """The flight service behind ``gcs-bezier fly``: :mod:`.flight` (the fleet sequence and its
-policies), :mod:`.agent` (one drone), :mod:`.plans` (certified pieces joined in time),
+policies) composes :mod:`.preflight` (checks before arming, the tracking budget),
+:mod:`.planning` (the certified climb, transition, mission and resume plans), :mod:`.fleet_ops`
+(confirmed commands to the whole fleet: takeoff, offboard, arm, hold, land) and
+:mod:`.monitor` (tracking, separation, links, modes, geofence), sharing one
+:mod:`.context`; :mod:`.agent` (one drone), :mod:`.plans` (certified pieces joined in time),
 :mod:`.config` (settings, results, stages), :mod:`.status` (the live table), :mod:`.log` (the
 JSON-lines flight log)."""
 

@@ -12,7 +12,10 @@ from ..link import DroneLink, Flavor
 from .config import Say, Stage
 from .log import FlightLog
 
-__all__ = ["DroneAgent"]
+__all__ = ["AIRBORNE_HEIGHT", "DroneAgent"]
+
+AIRBORNE_HEIGHT = 0.3  # m above its local origin: airborne, for a vehicle without landed state
+AIRBORNE_STATES = ("IN_AIR", "TAKEOFF", "LANDING")  # MAV_LANDED_STATE names
 
 
 class DroneAgent:
@@ -45,6 +48,24 @@ class DroneAgent:
     def projection(self) -> str:
         """How the drone's autopilot converts lat/lon to its local frame ("px4" | "ardupilot")."""
         return "ardupilot" if self.link.flavor is Flavor.ARDUPILOT else "px4"
+
+    @property
+    def airborne(self) -> bool:
+        """Armed and off the ground: EXTENDED_SYS_STATE's landed state where reported (taking
+        off and landing count as airborne), else 0.3 m above its local origin."""
+        s = self.link.state
+        if not s.armed:
+            return False
+        if s.landed_state_name in AIRBORNE_STATES:
+            return True
+        if s.landed_state_name and s.landed_state_name != "UNDEFINED":
+            return False
+        return s.position is not None and s.position[2] < -AIRBORNE_HEIGHT
+
+    def speed(self) -> float | None:
+        """The measured speed (m/s), None before any velocity."""
+        v = self.link.state.velocity
+        return None if v is None else float(np.linalg.norm(v))
 
     @property
     def commandable(self) -> bool:

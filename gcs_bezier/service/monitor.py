@@ -1,0 +1,151 @@
+"""Watching the fleet in flight. Where each LOCAL_POSITION_NED arrives: the drone's tracking
+error against its plan at the instant it measured, and its distance to every other drone at
+that instant (below R: a safety violation). Every :data:`~.preflight.MONITOR_PERIOD`: links,
+modes and the geofence. Any of them makes the whole fleet hold
+(:meth:`~.context.FlightContext.request_abort`).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import time
+
+import numpy as np
+
+from ..plan import min_pair_distance
+from .agent import DroneAgent
+from .config import EXIT_SAFETY, Stage
+from .context import FlightContext
+from .preflight import MIN_POSITION_TIMEOUT, MONITOR_PERIOD
+
+__all__ = ["Monitor"]
+
+
+class Monitor:
+    """The checks of one flight; :meth:`on_position` on the receive path, :meth:`run` as a
+    task for the periodic ones."""
+
+    def __init__(self, ctx: FlightContext) -> None:
+        self.ctx = ctx
+
+    # -- the receive path --------------------------------------------------------------------
+    def on_position(self, a: DroneAgent) -> None:
+        """Every LOCAL_POSITION_NED, where it arrives: tracking against the plan and the
+        separation from the others at the instant it was measured."""
+        if a.stage is Stage.FOLLOWING:
+            self._measure_tracking(a)
+        if self.ctx.monitoring:
+            self._check_separation(a)
+
+    def _check_separation(self, a: DroneAgent) -> None:
+        """The distance from ``a`` (as it measured itself) to every other drone at that
+        instant; below R: a safety violation, the fleet holds, the exit status says so."""
+        ctx = self.ctx
+        frame = ctx.fleet_frame
+        st = a.link.state
+        p = a.fleet_position(frame)
+        if p is None or st.position_measured is None or len(ctx.agents) < 2:
+            return
+        others = [b for b in ctx.agents if b is not a]
+        q = [b.fleet_position_at(frame, st.position_measured, ctx.config.speed_factor)
+             for b in others]  # fmt: skip
+        known = [(b, x) for b, x in zip(others, q, strict=True) if x is not None]
+        if not known:
+            return
+        dist = np.linalg.norm(np.array([x for _b, x in known]) - p, axis=1)
+        k = int(np.argmin(dist))
+        d = float(dist[k])
+        ctx.min_separation = min(ctx.min_separation, d)
+        r = float(ctx.mission.limits.safety_distance)
+        if d < r and not ctx.safety_violation:
+            ctx.safety_violation = True
+            b = known[k][0]
+            why = f"safety violation: {a.id} and {b.id} measured {d:.2f} m apart < R = {r:g} m"
+            ctx.log.write("safety", a.id, other=b.id, distance=d, safety_distance=r)
+            ctx.request_abort(why, EXIT_SAFETY)
+
+    def _measure_tracking(self, a: DroneAgent) -> None:
+        """|measured - planned| at the instant the vehicle measured (its boot clock), once per
+        LOCAL_POSITION_NED: not against the setpoint of now, which a late message would make
+        look like the drone falling behind."""
+        ctx = self.ctx
+        st = a.link.state
+        stream, plan = ctx.stream, ctx.plan
+        if stream is None or plan is None or stream.paused or st.position_measured is None:
+            return
+        if st.position_measured == a.tracked_at:
+            return
+        a.tracked_at = st.position_measured
+        t = stream.mission_time(st.position_measured)
+        meas = a.fleet_position(ctx.fleet_frame)
+        if t is None or meas is None or a.id in stream.frozen:
+            return
+        err = float(np.linalg.norm(meas - plan.trajectory(a.id).position(t)))
+        a.tracking_error = err
+        a.max_tracking_error = max(a.max_tracking_error, err)
+        ctx.log.write("tracking", a.id, t_plan=t, error=err)
+        limit = ctx.tracking_limit
+        if err > limit and ctx.monitoring:
+            a.set_stage(Stage.FAILED, f"tracking error {err:.2f} m > {limit:g} m")
+            ctx.request_abort(f"{a.id}: tracking error {err:.2f} m > {limit:g} m")
+
+    # -- the periodic checks -----------------------------------------------------------------
+    async def run(self) -> None:
+        """Link loss, mode changes and the geofence of any drone make the fleet hold; the
+        separation of the fleet moved to one instant is measured meanwhile."""
+        ctx, cfg = self.ctx, self.ctx.config
+        stale = max(cfg.wall(cfg.position_timeout), MIN_POSITION_TIMEOUT)
+        woke = time.monotonic()
+        grace_until = 0.0
+        while True:
+            await asyncio.sleep(MONITOR_PERIOD)
+            now = time.monotonic()
+            if now - woke > 2 * MONITOR_PERIOD:
+                # this loop itself was stalled: what the sockets hold has not been read yet,
+                # so silence proves nothing until a few more periods have passed
+                grace_until = now + 3 * MONITOR_PERIOD
+            woke = now
+            self._measure_common(now)
+            if not ctx.monitoring:
+                continue
+            for a in ctx.agents:
+                why = self._drone_fault(a, now, stale if now >= grace_until else math.inf)
+                if why:
+                    ctx.request_abort(why)
+            if ctx.aborted:
+                ctx.monitoring = False
+
+    def _measure_common(self, now: float) -> None:
+        ctx = self.ctx
+        common = [
+            a.fleet_position_at(ctx.fleet_frame, now, ctx.config.speed_factor) for a in ctx.agents
+        ]
+        if len(common) > 1 and all(p is not None for p in common):
+            dmin = min_pair_distance(np.asarray(common, dtype=float)[:, None, :])[0][0]
+            ctx.min_separation = min(ctx.min_separation, float(dmin))
+
+    def _drone_fault(self, a: DroneAgent, now: float, stale: float) -> str:
+        """Why ``a`` makes the fleet hold now ("" if it does not); its stage says so."""
+        st = a.link.state
+        quiet = now - st.position_time if st.position_time is not None else math.inf
+        fence = self.ctx.mission.geofence
+        if not a.link.alive:
+            a.set_stage(Stage.LOST, f"no HEARTBEAT for {st.heartbeat_age():.1f} s")
+            return f"{a.id}: link lost"
+        if quiet > stale:
+            # the drone's own offboard-loss failsafe (PX4 COM_OF_LOSS_T, 1 s) may stop it
+            # before its HEARTBEAT times out: the others must not fly on meanwhile
+            a.set_stage(Stage.LOST, f"no position for {quiet:.2f} s")
+            return f"{a.id}: link lost (telemetry silent)"
+        if st.mode != a.link.mode_spec("offboard").name or not st.armed:
+            what = "disarmed" if not st.armed else f"mode {st.mode}"
+            a.hands_off = True  # whoever took it has it: no hold, no land from here
+            a.set_stage(Stage.FAILED, f"left offboard by itself: {what}")
+            return f"{a.id} left offboard ({what}); not forced back"
+        p = a.fleet_position(self.ctx.fleet_frame)
+        if fence is not None and p is not None and a.airborne and not fence.contains(p):
+            where = np.round(p, 2).tolist()
+            a.set_stage(Stage.FAILED, f"outside the geofence at {where}")
+            return f"{a.id} measured outside the geofence at {where}"
+        return ""

@@ -1,0 +1,309 @@
+"""Before anything is armed: the mission is flyable, every drone connects and is ready, each
+passes its checks (flavor, armable, at rest, battery, origin, geofence), the mission asks no
+more than the vehicles can track, the tracking budget e is fixed, and the vehicles' own
+failsafes are long enough for the service to see a lost link."""
+
+from __future__ import annotations
+
+import asyncio
+import itertools
+from collections.abc import Callable
+
+import numpy as np
+
+from ..frames import FleetFrame, FrameError
+from ..link import DroneLink, Flavor, LinkError, LinkTimeout
+from ..mission import Mission
+from .agent import DroneAgent
+from .config import EXIT_NOT_READY, EXIT_USAGE, FlightConfig, FlightError, Stage
+from .context import FlightContext
+from .lag import DEFAULT_TRACKING_TOLERANCE
+from .vehicle_limits import check_limits, clamped, read_vehicle_limits
+
+__all__ = [
+    "MIN_POSITION_TIMEOUT",
+    "MONITOR_PERIOD",
+    "check_failsafes",
+    "check_mission",
+    "check_vehicle_limits",
+    "connect",
+    "loss_detection_time",
+    "preflight",
+    "resolve_budget",
+]
+
+MIN_POSITION_TIMEOUT = 0.3  # wall s: a busy event loop must not look like a silent link
+MONITOR_PERIOD = 0.05  # wall s between checks of links, modes, geofence and separation
+PREARM_WAIT = 5.0  # wall s a ready drone may take to pass its arming checks
+POSITION_MSG_ID = 32  # LOCAL_POSITION_NED
+# each flavor's timeout after which a vehicle stops by itself when setpoints stop coming
+SETPOINT_LOSS_PARAM = {Flavor.PX4: "COM_OF_LOSS_T", Flavor.ARDUPILOT: "GUID_TIMEOUT"}
+
+
+def check_mission(mission: Mission) -> FleetFrame:
+    """The fleet frame of a mission ``fly`` can fly; a FlightError (usage) saying why not."""
+    m = mission
+    if m.origin is None:
+        raise FlightError(
+            EXIT_USAGE,
+            f"mission {m.name!r} has no origin: flying needs the geodetic origin of the "
+            "fleet frame (origin: {lat, lon, alt})",
+        )
+    if m.dims != 3:
+        raise FlightError(EXIT_USAGE, f"mission {m.name!r} is 2-D: flying needs dims: 3")
+    missing = [d.id for d in m.drones if not d.link]
+    if missing:
+        raise FlightError(EXIT_USAGE, f"drones without a link URL: {', '.join(missing)}")
+    if any(o.moving for o in m.obstacles):
+        raise FlightError(
+            EXIT_USAGE, "moving obstacles are not supported by fly yet (transition timing)"
+        )
+    return FleetFrame.from_origin(m.origin)
+
+
+# ------------------------------------------------------------------------------- connect
+
+
+async def connect(ctx: FlightContext, on_position: Callable[[DroneAgent], None]) -> None:
+    """One DroneLink per drone, opened; every drone ready (HEARTBEAT, position, origin) and,
+    where it says so, passing its pre-arm checks. ``on_position`` gets every
+    LOCAL_POSITION_NED where it arrives."""
+    cfg = ctx.config
+    for i, d in enumerate(ctx.mission.drones):
+        try:
+            link = DroneLink(
+                d.link,
+                system_id=d.system_id,
+                ground_system_id=cfg.ground_system_id,
+                link_timeout=cfg.link_loss_timeout,
+                clock_rate=cfg.speed_factor,
+                signing_key=cfg.signing_key,
+                allow_unsigned=cfg.allow_unsigned,
+            )
+        except LinkError as exc:
+            raise FlightError(EXIT_USAGE, f"{d.id}: {exc}") from None
+        agent = DroneAgent(i, d, link, ctx.say, ctx.log)
+        link.conn.add_handler(lambda m, drone=d.id: ctx.log.telemetry(drone, m))
+        link.conn.add_handler(
+            lambda m, a=agent: on_position(a) if m.get_msgId() == POSITION_MSG_ID else None
+        )
+        ctx.add_agent(agent)
+    for a in ctx.agents:
+        try:
+            await a.link.open()
+        except LinkError as exc:
+            raise FlightError(EXIT_NOT_READY, f"{a.id}: {exc}") from None
+        a.set_stage(Stage.CONNECTING, a.drone.link)
+    results = await asyncio.gather(*(_ready(a, cfg) for a in ctx.agents))
+    errors = [e for e in results if e]
+    if errors:
+        raise FlightError(EXIT_NOT_READY, "\n  ".join(["not ready:", *errors]))
+
+
+async def _ready(a: DroneAgent, cfg: FlightConfig) -> str | None:
+    try:
+        await a.link.wait_ready(timeout=cfg.connect_timeout)
+    except LinkError as exc:
+        a.set_stage(Stage.FAILED, "not ready")
+        return f"{a.id}: {exc}"
+    try:  # ArduCopter passes its arming checks ~1 s after its position appears
+        await a.link.wait_until(lambda s: s.prearm_ok is not False, PREARM_WAIT, "pre-arm checks")
+    except LinkTimeout:
+        pass  # preflight says so
+    a.set_stage(Stage.READY, f"{a.link.flavor.value}, mode {a.link.state.mode}")
+    return None
+
+
+# ------------------------------------------------------------------------------- checks
+
+
+def preflight(ctx: FlightContext) -> None:
+    """Every drone's own checks, then the fleet's (all up or all down, geofence, one flavor,
+    a vertical takeoff that stays separated); a FlightError listing every problem."""
+    frame = ctx.fleet_frame
+    problems = []
+    for a in ctx.agents:
+        why = _drone_problems(a, ctx.config)
+        try:
+            a.offset = frame.check_origin(a.link.state.origin, ctx.config.max_origin_distance)
+            a.origin = a.link.state.origin
+        except FrameError as exc:
+            why.append(str(exc))
+        if why:
+            problems.append(f"{a.id}: {'; '.join(why)}")
+            a.set_stage(Stage.FAILED, "preflight")
+        else:
+            a.set_stage(Stage.PREFLIGHT_OK, f"origin offset {np.round(a.offset, 2).tolist()}")
+    if not problems:
+        problems = _fleet_problems(ctx)
+    if problems:
+        raise FlightError(EXIT_NOT_READY, "\n  ".join(["preflight failed:", *problems]))
+    flavors = {a.link.flavor for a in ctx.agents}
+    if len(flavors) > 1:
+        names = ", ".join(f"{a.id} {a.link.flavor.value}" for a in ctx.agents)
+        raise FlightError(EXIT_NOT_READY, f"preflight failed: mixed autopilot flavors ({names})")
+    ctx.flavor = flavors.pop()
+    if ctx.autopilot_takeoff and not ctx.airborne_start:
+        _check_vertical_climb(ctx)
+
+
+def _drone_problems(a: DroneAgent, cfg: FlightConfig) -> list[str]:
+    s = a.link.state
+    why = []
+    if a.link.flavor not in (Flavor.PX4, Flavor.ARDUPILOT):
+        why.append(f"flavor {a.link.flavor.value}: only PX4 and ArduPilot are supported")
+    if s.armed and not a.airborne:
+        why.append("armed on the ground: disarm it, or take it off first")
+    if s.prearm_ok is False:
+        why.append("not armable (pre-arm checks fail)")
+    if s.battery_remaining is not None and s.battery_remaining < cfg.min_battery:
+        why.append(f"battery {s.battery_remaining:.0f}% < {cfg.min_battery:g}%")
+    speed = a.speed()
+    if speed is not None and speed > cfg.max_start_speed:
+        why.append(f"moving ({speed:.2f} m/s): must be at rest")
+    return why
+
+
+def _fleet_problems(ctx: FlightContext) -> list[str]:
+    """All drones airborne (then no climb: the plan starts where they hover) or all on the
+    ground; each inside the geofence, or on the ground with its takeoff point inside."""
+    in_air = [a.airborne for a in ctx.agents]
+    if any(in_air) and not all(in_air):
+        up = ", ".join(a.id for a, f in zip(ctx.agents, in_air, strict=True) if f)
+        return [f"{up} airborne, the others on the ground: a fleet starts all up or all down"]
+    ctx.airborne_start = all(in_air)
+    if ctx.airborne_start:
+        ctx.say("every drone is airborne: no climb, the plan starts where they hover")
+    if ctx.mission.geofence is None:
+        return []
+    return [p for a in ctx.agents if (p := _fence_problem(ctx, a))]
+
+
+def _fence_problem(ctx: FlightContext, a: DroneAgent) -> str:
+    """In the air: inside the fence. On the ground: inside it horizontally, whatever its
+    altitude (the ground may lie below the floor, and each vehicle's origin altitude differs
+    per boot), with its takeoff point (``takeoff_altitude`` above its own ground) inside."""
+    fence = ctx.mission.geofence
+    assert fence is not None
+    p = a.fleet_position(ctx.fleet_frame)
+    assert p is not None
+    where = np.round(p, 2).tolist()
+    if ctx.airborne_start:
+        return "" if fence.contains(p) else f"{a.id}: outside the geofence at {where}"
+    if not fence.contains(np.r_[p[:2], 0.5 * (fence.min[2] + fence.max[2])]):
+        return f"{a.id}: outside the geofence at {where}"
+    up = p.copy()
+    up[2] = a.offset[2] - float(ctx.config.takeoff_altitude or 0.0)
+    if not fence.contains(up):
+        return (
+            f"{a.id}: its takeoff point {np.round(up, 2).tolist()} is outside the geofence "
+            f"(z from {fence.min[2]:g} to {fence.max[2]:g}): change takeoff_altitude or the "
+            "geofence"
+        )
+    return ""
+
+
+def _check_vertical_climb(ctx: FlightContext) -> None:
+    """NAV_TAKEOFF climbs straight up, outside any plan: safe only when every pair stands
+    at least R apart horizontally (the distance then never drops below it)."""
+    r = ctx.mission.limits.safety_distance
+    pos = [a.fleet_position(ctx.fleet_frame) for a in ctx.agents]
+    for (a, p), (b, q) in itertools.combinations(zip(ctx.agents, pos, strict=True), 2):
+        if p is None or q is None:
+            continue
+        d = float(np.linalg.norm(p[:2] - q[:2]))
+        if d < r:
+            assert ctx.flavor is not None
+            raise FlightError(
+                EXIT_NOT_READY,
+                f"preflight failed: {a.id} and {b.id} stand {d:.2f} m apart, less than "
+                f"R = {r:g} m: {ctx.flavor.value}'s vertical NAV_TAKEOFF climb would not be "
+                "separated",
+            )
+
+
+# ------------------------------------------------------------------------------- vehicles
+
+
+async def check_vehicle_limits(ctx: FlightContext) -> None:
+    """Read each drone's own speed / acceleration / tilt limits; refuse a mission that asks
+    for more (or, with ``clamp_limits``, plan within the fleet's smallest)."""
+    limits = await asyncio.gather(
+        *(read_vehicle_limits(a.link, timeout=1.0, retries=5) for a in ctx.agents)
+    )
+    by_id = {a.id: vl for a, vl in zip(ctx.agents, limits, strict=True)}
+    for drone, vl in by_id.items():
+        ctx.log.write("vehicle_limits", drone, lines=vl.lines())
+    if ctx.config.clamp_limits:
+        try:
+            new, notes = clamped(ctx.mission.limits, by_id)
+        except ValueError as exc:
+            raise FlightError(EXIT_NOT_READY, f"preflight failed: {exc}") from None
+        for note in notes:
+            ctx.say(f"clamp limits: {note}")
+        ctx.mission = ctx.mission.model_copy(update={"limits": new})
+    problems = [p for d, vl in by_id.items() for p in check_limits(d, ctx.mission.limits, vl)]
+    if problems:
+        problems.append("lower the mission's limits, or fly with --clamp-limits")
+        raise FlightError(
+            EXIT_NOT_READY, "\n  ".join(["preflight failed: vehicle limits:", *problems])
+        )
+
+
+def resolve_budget(ctx: FlightContext, explicit_limit: bool) -> None:
+    """The tracking budget e: the mission's ``limits.tracking_tolerance``, else what the
+    fleet's autopilot tracks to (service/lag.py). Plans are certified R + 2e apart; a drone
+    measured farther than e from its plan makes the fleet hold (unless the user gave the
+    tracking limit: ``explicit_limit``)."""
+    assert ctx.flavor is not None
+    lim = ctx.mission.limits
+    e = lim.tracking_tolerance
+    source = "the mission's"
+    if e is None:
+        e = DEFAULT_TRACKING_TOLERANCE.get(ctx.flavor, 0.5)
+        source = f"the {ctx.flavor.value} default"
+        ctx.mission = ctx.mission.model_copy(
+            update={"limits": lim.model_copy(update={"tracking_tolerance": e})}
+        )
+    ctx.tracking_tolerance = float(e)
+    if not explicit_limit and e > 0:
+        ctx.tracking_limit = float(e)
+    r = float(lim.safety_distance)
+    ctx.say(
+        f"tracking budget e = {e:g} m ({source}): plans certified {r + 2 * e:g} m apart "
+        f"(R {r:g} m + 2e); the fleet holds when a drone is {ctx.tracking_limit:g} m off "
+        "its plan, and a measured separation below R is a safety violation"
+    )
+    ctx.log.write("budget", safety_distance=r, tracking_tolerance=e,
+                  tracking_limit=ctx.tracking_limit)  # fmt: skip
+
+
+def loss_detection_time(cfg: FlightConfig) -> float:
+    """Sim seconds from a drone's last position to the fleet holding, at worst."""
+    stale = max(cfg.wall(cfg.position_timeout), MIN_POSITION_TIMEOUT)
+    return (stale + MONITOR_PERIOD) * cfg.speed_factor
+
+
+async def check_failsafes(ctx: FlightContext) -> None:
+    """Read each drone's setpoint-loss timeout (PX4 COM_OF_LOSS_T, ArduPilot GUID_TIMEOUT)
+    and warn where it is shorter than the service needs to see a lost link: that drone would
+    stop by itself while the others still fly their plan (docs/operations.md)."""
+    assert ctx.flavor is not None
+    name = SETPOINT_LOSS_PARAM[ctx.flavor]
+    need = loss_detection_time(ctx.config)
+
+    async def one(a: DroneAgent) -> None:
+        try:
+            value = await a.link.read_param(name, timeout=0.5)
+        except LinkError as exc:
+            ctx.say(f"{a.id}: could not read {name} ({exc}); check it is > {need:.2f} s")
+            return
+        ctx.log.write("param", a.id, name=name, value=value)
+        if value < need:
+            ctx.say(
+                f"warning: {a.id}: {name} = {value:g} s is shorter than the {need:.2f} s the "
+                "service needs to see a lost link: on a link loss it would stop while the "
+                f"others fly on; raise {name}"
+            )
+
+    await asyncio.gather(*(one(a) for a in ctx.agents))
