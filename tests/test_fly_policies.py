@@ -27,7 +27,7 @@ from test_fly import (
     tracking_bound,
 )
 
-from gcs_bezier.mission import parse_mission
+from gcs_bezier.mission import mission_to_dict, parse_mission
 from gcs_bezier.service import (
     EXIT_ABORTED,
     EXIT_INTERRUPTED,
@@ -247,6 +247,45 @@ def test_geofence_flight_stays_inside() -> None:
             assert np.all(pos >= lo - TRACKING_TOLERANCE) and np.all(pos <= hi + TRACKING_TOLERANCE)
 
     run(main())
+
+
+@pytest.mark.parametrize("flavor", ["px4", "ardupilot"])
+def test_geofence_floor_above_the_ground(flavor: str) -> None:
+    """A fence whose floor is 1 m above the ground the drones stand on: they are below it
+    until airborne, which is no breach; the flight completes and, once above the floor,
+    every ground-truth sample stays inside."""
+    from test_fly_faults import ARDUPILOT_SPEED, ardupilot_fleet, ardupilot_mission
+
+    px4 = flavor == "px4"
+
+    async def main() -> None:
+        n = 3
+        port = free_port_block(n, step=1 if px4 else 10)
+        fence = {"min": [-11.0, -10.0, -7.0], "max": [11.0, 10.0, -1.0]}
+        if px4:
+            mission = parse_mission({**example_data(port, n), "geofence": fence})
+            speed = SPEED
+            fleet_cm = MockFleet(n, speed_factor=speed, base_port=port, origin=ORIGIN, **FAST)
+        else:
+            base = ardupilot_mission(port, n)
+            mission = parse_mission({**mission_to_dict(base), "geofence": fence})
+            speed = ARDUPILOT_SPEED
+            fleet_cm = ardupilot_fleet(n, port)
+        async with fleet_cm as fleet:
+            rec = fleet.record(rate=50)
+            result = await fly_mission(mission, config(speed_factor=speed), say=lambda s: None)
+            rec.close()
+            assert result.status == EXIT_OK, result.reason
+            _assert_arrived(mission, rec.rows)
+            for sysid in range(1, n + 1):
+                rows = [r for r in rec.rows if r.sysid == sysid]
+                above = next(k for k, r in enumerate(rows) if r.down < fence["max"][2])
+                pos = np.array([(r.north, r.east, r.down) for r in rows[above:]])
+                lo, hi = np.array(fence["min"]), np.array(fence["max"])
+                assert np.all(pos >= lo - TRACKING_TOLERANCE)
+                assert np.all(pos <= hi + TRACKING_TOLERANCE)
+
+    run(main(), timeout=90.0)
 
 
 def test_drone_leaving_offboard_by_itself_holds_the_others() -> None:

@@ -33,6 +33,7 @@ __all__ = [
 
 Command = Callable[[DroneAgent], Awaitable[ActionResult]]
 HOLD_STILL_TIMEOUT = 10.0  # sim s for a held drone to come to rest (PX4 brakes at MPC_ACC_HOR)
+HOLD_MAX_SINK = 1.0  # m a held drone may come down while it brakes (more: the hold sinks)
 
 
 def _offboard(a: DroneAgent) -> Awaitable[ActionResult]:
@@ -202,13 +203,22 @@ async def _hold(
             held.append(a)
     if then is not None:
         then()
+    down0 = {a.id: _down(a) for a in held}
     moving = await wait_still(ctx, held, HOLD_STILL_TIMEOUT)
     for a in held:
+        sank = _down(a) - down0[a.id]
         if a in moving:
             a.set_stage(Stage.FAILED, f"{detail}, still moving at {a.speed() or 0.0:.2f} m/s")
+        elif sank > HOLD_MAX_SINK or not a.airborne:
+            a.set_stage(Stage.FAILED, f"{detail}, came down {sank:.2f} m: it does not hold")
         elif a.stage is not Stage.FAILED:
             done = arrived and a.stage is not Stage.NOT_ARRIVED
             a.set_stage(Stage.DONE if done else Stage.HOLDING, f"{detail}, still")
+
+
+def _down(a: DroneAgent) -> float:
+    pos = a.link.state.position
+    return float(pos[2]) if pos is not None else 0.0
 
 
 async def wait_still(
