@@ -89,3 +89,30 @@ def test_separation_below_r_is_a_safety_violation_exit_6() -> None:
                 assert v.armed and v.mode == "AUTO.LOITER"  # held, not left flying its plan
 
     run(main())
+
+
+def test_a_gust_pushing_a_drone_off_its_plan_makes_the_fleet_hold() -> None:
+    """A 1.5 s side gust (12 m/s of wind) hits d2 mid-flight: it is pushed off its plan, the
+    service holds the fleet on d2's own position messages (more than e off), and the true
+    separation never goes below R."""
+    from sitl_mock.model.disturbance import Wind
+
+    async def main() -> None:
+        n = 3
+        port = free_port_block(n)
+        mission = parse_mission(example_data(port, n))
+        async with MockFleet(n, speed_factor=SPEED, base_port=port, origin=ORIGIN, **FAST) as fleet:
+            rec = fleet.record(rate=50)
+            service = FlightService(mission, config(), say=lambda s: None)
+            flight = asyncio.create_task(service.run())
+            await _following(service, flight, service.mission_start + 1.0)
+            hit = fleet.vehicles[1].physics
+            hit.wind = Wind(steady=(0.0, 12.0, 0.0), k_drag=0.5)
+            asyncio.get_running_loop().call_later(1.5 / SPEED, setattr, hit, "wind", None)
+            result = await flight
+            rec.close()
+            assert result.status == EXIT_ABORTED, result.reason
+            assert "d2: tracking error" in result.reason
+            assert min_separation(rec.rows, n) >= mission.limits.safety_distance
+
+    run(main())
