@@ -234,6 +234,12 @@ def _add_fly_parser(sub: Any) -> None:
         "instead of refusing the mission (preflight reads them)",
     )
     f.add_argument(
+        "--level-ground",
+        action="store_true",
+        help="the drones stand on level ground at the mission origin's altitude: place each "
+        "one's ground there instead of trusting its origin altitude (which differs per boot)",
+    )
+    f.add_argument(
         "--no-lag-compensation",
         dest="lag_compensation",
         action="store_false",
@@ -341,6 +347,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
         allow_unsigned=allow_unsigned,
         lag_compensation=args.lag_compensation,
         clamp_limits=args.clamp_limits,
+        level_ground=args.level_ground,
     )
     try:
         result = asyncio.run(fly_mission(mission, config, handle_signals=True, status=True))

@@ -154,6 +154,27 @@ def test_noise_and_wind_are_seeded_and_off_by_default(kind: str) -> None:
     assert m.estimate() != m.state()
 
 
+@pytest.mark.parametrize("kind", ["px4", "ardupilot"])
+def test_still_air_flies_as_no_wind_and_wind_pushes_with_k_drag_w(kind: str) -> None:
+    """The fitted models already fly still air (drag included): zero wind changes nothing on a
+    3 m/s dash, and a steady wind adds exactly ``k_drag w`` to the acceleration."""
+    from sitl_mock.model.disturbance import Wind
+
+    def dash(wind: object) -> list[tuple[float, ...]]:
+        m = make_model(kind, {}, seed=5, wind=wind)
+        m.reset((0.0, 0.0, -10.0))
+        out = []
+        for k in range(1000):
+            x = min(3.0 * k * DT, 12.0)
+            m.step(DT, Target(position=(x, 0.0, -10.0), velocity=(3.0, 0.0, 0.0)), True)
+            out.append(m.state())
+        return out
+
+    assert dash({"steady": (0.0, 0.0, 0.0)}) == dash(None)
+    w = Wind(steady=(2.0, -1.0, 0.5), k_drag=0.3)
+    assert w.accel((3.0, 4.0, 0.0)) == pytest.approx((0.6, -0.3, 0.15))
+
+
 def test_px4_noise_makes_the_estimate_wander_at_rest() -> None:
     m = make_model("px4", {}, seed=11, noise=True)
     m.reset((0.0, 0.0, -10.0))

@@ -110,6 +110,11 @@ class FlightConfig:
     #: arming, while the plan's climb has begun, and strays up to 2.5 m from it)
     px4_takeoff: Literal["autopilot", "offboard"] = "autopilot"
     clamp_limits: bool = False  # plan within every drone's own limits instead of refusing
+    #: the drones stand on level ground at the mission origin's altitude: each drone's ground
+    #: is put at fleet z = 0 instead of trusting its origin altitude, which differs per boot
+    #: (PX4 SITL: -1.7 to +0.4 m seen) and so offsets the drones' altitudes from each other
+    level_ground: bool = False
+    max_ground_spread: float = 0.5  # m of disagreement between grounds that preflight warns of
 
     def __post_init__(self) -> None:
         if self.on_arrival not in (None, "hold", "land"):

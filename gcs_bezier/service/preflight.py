@@ -135,6 +135,7 @@ def preflight(ctx: FlightContext) -> None:
         else:
             a.set_stage(Stage.PREFLIGHT_OK, f"origin offset {np.round(a.offset, 2).tolist()}")
     if not problems:
+        _level_grounds(ctx)
         problems = _fleet_problems(ctx)
     if problems:
         raise FlightError(EXIT_NOT_READY, "\n  ".join(["preflight failed:", *problems]))
@@ -162,6 +163,43 @@ def _drone_problems(a: DroneAgent, cfg: FlightConfig) -> list[str]:
     if speed is not None and speed > cfg.max_start_speed:
         why.append(f"moving ({speed:.2f} m/s): must be at rest")
     return why
+
+
+def _level_grounds(ctx: FlightContext) -> None:
+    """Where the drones stand on the ground, each one's origin altitude places its ground in
+    the fleet frame; they differ per boot (a GPS altitude), and so would the drones'
+    altitudes in flight. With ``level_ground`` each ground is put at the mission origin's
+    altitude (its origin altitude corrected); without it, a spread of more than
+    ``max_ground_spread`` is warned about."""
+    cfg = ctx.config
+    local_down = {
+        a.id: float(a.link.state.position[2])
+        for a in ctx.agents
+        if not a.airborne and a.link.state.position is not None and a.origin is not None
+    }
+    if not local_down:
+        return
+    grounds = {a.id: float(a.offset[2]) + local_down[a.id] for a in ctx.agents
+               if a.id in local_down}  # fmt: skip
+    if cfg.level_ground:
+        alt = float(ctx.fleet_frame.origin.alt)
+        for a in ctx.agents:
+            if a.id in local_down and a.origin is not None:
+                a.origin = (a.origin[0], a.origin[1], alt + local_down[a.id])
+                a.offset = ctx.fleet_frame.offset_of(a.origin)
+                ctx.say(
+                    f"{a.id}: level ground: its ground taken at the mission origin's altitude "
+                    f"(by its own origin {-grounds[a.id]:+.2f} m)"
+                )
+        ctx.log.write("level_ground", grounds=grounds)
+        return
+    spread = max(grounds.values()) - min(grounds.values())
+    if spread > cfg.max_ground_spread:
+        ctx.say(
+            f"warning: the drones' grounds differ by {spread:.2f} m in altitude by their own "
+            "origins (a per-boot GPS altitude): their altitudes in flight are off from each "
+            "other by as much; on level ground fly with --level-ground"
+        )
 
 
 def _fleet_problems(ctx: FlightContext) -> list[str]:

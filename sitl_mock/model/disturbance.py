@@ -8,8 +8,10 @@ so ``sigma`` is the stationary standard deviation and ``tau`` the correlation ti
 numbers come from a ``random.Random`` seeded by the model's seed (scalar draws are cheaper
 than numpy for 3 values a step), so a run is deterministic given the seed.
 
-* :class:`Wind`: steady vector + gusts; it acts as linear drag on the air-relative velocity,
-  ``a = k_drag (w - v)``.
+* :class:`Wind`: steady vector + gusts; it pushes the vehicle with ``a = k_drag w``. Linear
+  drag on the air-relative velocity is ``-k_drag (v - w)``; its still-air part ``-k_drag v``
+  is already in the fitted models (fitted to SITL flights without wind, drag and all), so the
+  wind adds only ``k_drag w``: zero wind flies exactly as no wind.
 * :class:`EstimatorNoise`: what the autopilot's estimator gets wrong.  A slow Gauss-Markov
   position offset (reported minus true), a slow Gauss-Markov velocity bias and white velocity
   noise.  The velocity error is NOT the derivative of the position error, as in PX4 SIH's
@@ -63,7 +65,8 @@ class _GaussMarkov3:
 
 @dataclass
 class Wind:
-    """Steady wind (NED, m/s) plus Gauss-Markov gusts, felt as drag ``k_drag (w - v)``."""
+    """Steady wind (NED, m/s) plus Gauss-Markov gusts, felt as the push ``k_drag w`` (the
+    still-air drag is the fitted model's)."""
 
     steady: tuple[float, float, float] = (0.0, 0.0, 0.0)
     gust_sigma: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -93,10 +96,11 @@ class Wind:
         return s[0] + g[0], s[1] + g[1], s[2] + g[2]
 
     def accel(self, v: Sequence[float]) -> tuple[float, float, float]:
-        """Drag acceleration on the air-relative velocity, ``k (w - v)``."""
+        """What the wind adds to still-air flight at velocity ``v``: of the drag
+        ``-k (v - w)``, the part ``k w`` (``-k v`` is the fitted model's own)."""
         w = self.velocity()
         k = self.k_drag
-        return k * (w[0] - v[0]), k * (w[1] - v[1]), k * (w[2] - v[2])
+        return k * w[0], k * w[1], k * w[2]
 
 
 @dataclass
