@@ -2,11 +2,16 @@
 
 What is measured comes from the log alone (every setpoint sent and every message received):
 
-* **Mission time.** Setpoint lines carry the plan time ``t_plan`` (sim seconds) next to the log
-  time ``t`` (wall seconds); a straight line fitted through them gives the mission clock (its
-  start and the speed factor) and puts every telemetry sample on the plan's time axis, at the
-  instant the vehicle measured it (its ``time_boot_ms`` on the log clock), not the instant the
-  ground read it.
+* **Mission time.** The live service's own mission clock: ``clock`` lines (``wall``: log time
+  from which ``t_plan = t_plan + rate * (t - wall)``; what ``SetpointStream(on_clock=...)``
+  tells, evaluated by :func:`~gcs_bezier.streaming.mission_times`), so that a stall of the
+  ground (the clock stands still) is where the service had it. A log without them: the
+  setpoint lines' plan time ``t_plan`` next to their log time ``t``, interpolated.
+* **Measurement time.** Every telemetry sample is put on the plan's time axis at the instant the
+  vehicle measured it, not the instant the ground read it: its ``time_boot_ms`` on the log
+  clock by the live code itself (:class:`~gcs_bezier.link.telemetry.TelemetryState` and its
+  :class:`~gcs_bezier.link.clock.BootClock`, rate fitted, TIMESYNC round trips) replayed over
+  the logged messages.
 * **Fleet frame.** Telemetry positions (LOCAL_POSITION_NED) are in each drone's own local NED.
   The setpoint sent closest in time holds the same point in both frames (``fleet`` and
   ``local``); their difference moves the measured position into the fleet frame. The frames
@@ -29,6 +34,7 @@ from __future__ import annotations
 import json
 import os
 import re
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -38,7 +44,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
-from .link.clock import boot_clock_offset
+from .link.telemetry import TelemetryState
 from .plan import Plan, PlanFormatError, min_pair_distance
 from .plot import (
     _BAD,
@@ -49,6 +55,7 @@ from .plot import (
     sample_plan,
     style_top_view,
 )
+from .streaming import mission_times
 
 __all__ = [
     "LOG_NAME",
@@ -232,39 +239,55 @@ def _clock_rate(timed: np.ndarray) -> float:
     return float(np.median(dp[ok] / dw[ok])) if ok.any() else 0.0
 
 
-def _exchanges(rows: list[dict[str, Any]], drone: str) -> np.ndarray | None:
-    """The drone's TIMESYNC round trips as (vehicle boot s, sent, received) on the log's clock;
-    None for a log without its clock origin."""
+class _Logged:
+    """A logged message as :meth:`TelemetryState.update` reads one: its type and fields."""
+
+    def __init__(self, msg: str, fields: dict[str, Any]) -> None:
+        self.__dict__.update(fields)
+        self._msg = msg
+
+    def get_type(self) -> str:
+        return self._msg
+
+
+def _measured_times(rows: list[dict[str, Any]], drone: str, rate: float) -> np.ndarray:
+    """When the vehicle measured each of the drone's LOCAL_POSITION_NED, on the log's clock:
+    the live service's ``position_measured``, by replaying the logged messages through a
+    :class:`TelemetryState` of nominal clock ``rate`` (the mission clock's speed factor): the
+    same boot-clock fit, minimum filter and TIMESYNC correction (their ``ts1``, our monotonic
+    time, moved onto the log's clock by its ``monotonic_origin``; a log without it: no
+    TIMESYNC). The receipt time for a message without ``time_boot_ms``."""
     origin = next((r.get("monotonic_origin") for r in rows if r["kind"] == "log"), None)
-    if origin is None:
-        return None
-    out = [
-        (f["tc1"] / 1e9, f["ts1"] / 1e9 - float(origin), r["t"])
-        for r in rows
-        if r["kind"] == "telemetry" and r.get("drone") == drone and r.get("msg") == "TIMESYNC"
-        for f in [r["fields"]]
-        if f.get("tc1", 0) > 0
+    state = TelemetryState(rate)
+    out = []
+    for r in rows:
+        if r["kind"] != "telemetry" or r.get("drone") != drone:
+            continue
+        msg, fields, now = r.get("msg"), dict(r["fields"]), float(r["t"])
+        if msg == "TIMESYNC":
+            if origin is None:
+                continue
+            fields["ts1"] = fields["ts1"] - float(origin) * 1e9
+        elif "time_boot_ms" not in fields:
+            if msg == "LOCAL_POSITION_NED":
+                out.append(now)
+            continue
+        try:
+            state.update(_Logged(str(msg), fields), now)
+        except AttributeError as exc:
+            raise ValueError(f"{msg} without {exc.name}") from None
+        if msg == "LOCAL_POSITION_NED":
+            out.append(state.position_measured)
+    return np.array(out, dtype=float)
+
+
+def _clock_segments(rows: list[dict[str, Any]], since: int) -> list[tuple[float, float, float]]:
+    """The mission clock's (wall, mission, rate) segments logged after row ``since``."""
+    return [
+        (float(r["wall"]), float(r["t_plan"]), float(r["rate"]))
+        for r in rows[since:]
+        if r["kind"] == "clock"
     ]
-    return np.array(out, dtype=float).reshape(-1, 3)
-
-
-def _measured_times(
-    tel: list[dict[str, Any]], rate: float, exchanges: np.ndarray | None = None
-) -> np.ndarray:
-    """When the vehicle measured each LOCAL_POSITION_NED, on the log's clock: its
-    ``time_boot_ms`` running at ``rate`` (the mission clock's speed factor) plus the offset of
-    the least delayed message, corrected by the shortest TIMESYNC round trip
-    (:func:`~gcs_bezier.link.clock.boot_clock_offset`), so that a message read late is not
-    taken for a drone off its plan; the receipt time where that cannot be done (no boot time,
-    or a vehicle that rebooted: its clock went back)."""
-    received = np.array([r["t"] for r in tel], dtype=float)
-    boot_ms = [r["fields"].get("time_boot_ms") for r in tel]
-    if any(b is None for b in boot_ms):
-        return received
-    boot = np.asarray(boot_ms, dtype=float) / 1000.0
-    if np.any(np.diff(boot) < 0):
-        return received
-    return boot / rate + boot_clock_offset(boot, received, rate, exchanges)
 
 
 def analyse(directory: str | os.PathLike[str], mission_path: str | None = None) -> FlightReport:
@@ -281,97 +304,21 @@ def analyse(directory: str | os.PathLike[str], mission_path: str | None = None) 
 
 def _analyse(d: Path, rows: list[dict[str, Any]], mission_path: str | None) -> FlightReport:
     log = d / LOG_NAME
-    plans = [r for r in rows if r["kind"] == "plan"]
-    if not plans:
+    at = [i for i, r in enumerate(rows) if r["kind"] == "plan"]
+    if not at:
         raise ReportError(f"{log}: no plan in the log (the flight never got that far)")
-    plan = Plan.from_dict(plans[-1]["plan"], str(log))
-    mission_start = float(plans[-1].get("mission_start", 0.0))
-    ids = [tr.id for tr in plan.trajectories]
+    plan = Plan.from_dict(rows[at[-1]]["plan"], str(log))
+    mission_start = float(rows[at[-1]].get("mission_start", 0.0))
     if plan.dims != 3:
         raise ReportError(f"{log}: the plan is {plan.dims}-D; a flight is 3-D")
-
-    # The mission clock, from the setpoints sent while it ran: its rate k (the speed factor).
     # a flight resumed after a link loss logs a new plan: measure the flight of the last one
-    since = float(plans[-1]["t"])
+    since = float(rows[at[-1]]["t"])
     sp = [r for r in rows if r["kind"] == "setpoint" and r["t"] >= since]
-    timed = np.array(
-        [(r["t"], r["t_plan"]) for r in sp if r.get("t_plan") is not None], dtype=float
-    ).reshape(-1, 2)
-    running = timed[(timed[:, 1] > 0) & (timed[:, 1] < plan.t_end)]
-    if len(running) < 2 or np.ptp(running[:, 0]) <= 0:
-        raise ReportError(f"{log}: no flight in the log (no setpoints on the mission clock)")
-    k = _clock_rate(running)
-    if not k > 0:
-        raise ReportError(f"{log}: corrupt log (the mission clock does not advance)")
-
-    # piecewise through the setpoints themselves: the clock stands still while the service
-    # was stalled (SetpointStream slip_on_stall), which no single line follows
-    order = np.argsort(timed[:, 0], kind="stable")
-    sp_wall, sp_plan = timed[order, 0], timed[order, 1]
-
-    def mission_time(t: np.ndarray) -> np.ndarray:
-        t = np.asarray(t, dtype=float)
-        inside = np.interp(t, sp_wall, sp_plan)
-        return np.where(
-            t < sp_wall[0],
-            sp_plan[0] + k * (t - sp_wall[0]),
-            np.where(t > sp_wall[-1], sp_plan[-1] + k * (t - sp_wall[-1]), inside),
-        )
-
-    tracks = []
-    for i, drone in enumerate(ids):
-        sps = [r for r in sp if r.get("drone") == drone]
-        if not sps:
-            raise ReportError(f"{log}: no setpoint for {drone}")
-        sp_t = np.array([r["t"] for r in sps], dtype=float)
-        offset = np.array([r["fleet"] for r in sps], float) - np.array(
-            [r["local"] for r in sps], float
-        )
-        tel = [
-            r
-            for r in rows
-            if r["kind"] == "telemetry"
-            and r.get("drone") == drone
-            and r.get("msg") == "LOCAL_POSITION_NED"
-        ]
-        if not tel:
-            raise ReportError(f"{log}: no LOCAL_POSITION_NED from {drone}")
-        t_wall = _measured_times(tel, float(k), _exchanges(rows, drone))
-        local = np.array([[r["fields"][a] for a in "xyz"] for r in tel], dtype=float)
-        j = np.clip(np.searchsorted(sp_t, t_wall), 0, len(sp_t) - 1)
-        j_prev = np.clip(j - 1, 0, len(sp_t) - 1)
-        nearest = np.where(np.abs(sp_t[j_prev] - t_wall) < np.abs(sp_t[j] - t_wall), j_prev, j)
-        pos = local + offset[nearest]
-        t = mission_time(t_wall)
-        follow = (t >= 0.0) & (t <= plan.t_end)
-        tr = plan.trajectories[i]
-        err = (
-            np.linalg.norm(pos[follow] - tr.position(t[follow]), axis=-1)
-            if follow.any()
-            else np.zeros(0)
-        )
-        goal = np.asarray(tr.position(plan.t_end), dtype=float)
-        tracks.append(
-            DroneTrack(
-                drone, t, pos, t[follow], err, _arrival(rows, drone, t_wall, pos, goal), goal
-            )
-        )
-
-    # Separation on one grid where every drone has telemetry.
-    lo = max(float(tr.t[0]) for tr in tracks)
-    hi = min(float(tr.t[-1]) for tr in tracks)
-    if len(tracks) >= 2 and hi > lo:
-        grid = np.arange(lo, hi, SEPARATION_STEP)
-        grid = np.append(grid, hi)
-        stack = np.stack(
-            [
-                np.stack([np.interp(grid, tr.t, tr.pos[:, a]) for a in range(3)], axis=-1)
-                for tr in tracks
-            ]
-        )
-        sep, pa, pb = min_pair_distance(stack)
-    else:
-        grid, sep, pa, pb = (np.zeros(0),) * 2 + (np.zeros(0, dtype=int),) * 2
+    mission_time, k = _mission_clock(log, plan, sp, _clock_segments(rows, at[-1]))
+    tracks = [
+        _track(log, rows, plan, i, sp, mission_time, k) for i in range(len(plan.trajectories))
+    ]
+    grid, sep, pa, pb = _separation(tracks)
     r, r_source = _safety_distance(d, rows, mission_path)
     summary = [r for r in rows if r["kind"] == "summary"]
     return FlightReport(
@@ -387,6 +334,107 @@ def _analyse(d: Path, rows: list[dict[str, Any]], mission_path: str | None) -> F
         sep_pair=(pa, pb),
         result_lines=[str(x) for x in summary[-1].get("lines", [])] if summary else [],
     )
+
+
+MissionClock = Callable[[np.ndarray], np.ndarray]
+
+
+def _mission_clock(
+    log: Path, plan: Plan, sp: list[dict[str, Any]], segments: list[tuple[float, float, float]]
+) -> tuple[MissionClock, float]:
+    """Log time -> mission time, and the clock's running rate k (the speed factor): from the
+    live stream's clock segments when logged, else from the setpoints sent while it ran."""
+    if segments:
+        k = max(rate for _w, _m, rate in segments)
+        if not k > 0:
+            raise ReportError(f"{log}: corrupt log (the mission clock does not advance)")
+        return (lambda t: mission_times(segments, t)), k
+    timed = np.array(
+        [(r["t"], r["t_plan"]) for r in sp if r.get("t_plan") is not None], dtype=float
+    ).reshape(-1, 2)
+    running = timed[(timed[:, 1] > 0) & (timed[:, 1] < plan.t_end)]
+    if len(running) < 2 or np.ptp(running[:, 0]) <= 0:
+        raise ReportError(f"{log}: no flight in the log (no setpoints on the mission clock)")
+    k = _clock_rate(running)
+    if not k > 0:
+        raise ReportError(f"{log}: corrupt log (the mission clock does not advance)")
+    # piecewise through the setpoints themselves: the clock stands still while the service
+    # was stalled (SetpointStream slip_on_stall), which no single line follows
+    order = np.argsort(timed[:, 0], kind="stable")
+    sp_wall, sp_plan = timed[order, 0], timed[order, 1]
+
+    def mission_time(t: np.ndarray) -> np.ndarray:
+        t = np.asarray(t, dtype=float)
+        inside = np.interp(t, sp_wall, sp_plan)
+        return np.where(
+            t < sp_wall[0],
+            sp_plan[0] + k * (t - sp_wall[0]),
+            np.where(t > sp_wall[-1], sp_plan[-1] + k * (t - sp_wall[-1]), inside),
+        )
+
+    return mission_time, k
+
+
+def _track(
+    log: Path,
+    rows: list[dict[str, Any]],
+    plan: Plan,
+    i: int,
+    sp: list[dict[str, Any]],
+    mission_time: MissionClock,
+    k: float,
+) -> DroneTrack:
+    """Drone ``i``'s measured track in the fleet frame, on the mission time axis."""
+    tr = plan.trajectories[i]
+    drone = tr.id
+    sps = [r for r in sp if r.get("drone") == drone]
+    if not sps:
+        raise ReportError(f"{log}: no setpoint for {drone}")
+    sp_t = np.array([r["t"] for r in sps], dtype=float)
+    offset = np.array([r["fleet"] for r in sps], float) - np.array([r["local"] for r in sps], float)
+    tel = [
+        r
+        for r in rows
+        if r["kind"] == "telemetry"
+        and r.get("drone") == drone
+        and r.get("msg") == "LOCAL_POSITION_NED"
+    ]
+    if not tel:
+        raise ReportError(f"{log}: no LOCAL_POSITION_NED from {drone}")
+    t_wall = _measured_times(rows, drone, float(k))
+    local = np.array([[r["fields"][a] for a in "xyz"] for r in tel], dtype=float)
+    j = np.clip(np.searchsorted(sp_t, t_wall), 0, len(sp_t) - 1)
+    j_prev = np.clip(j - 1, 0, len(sp_t) - 1)
+    nearest = np.where(np.abs(sp_t[j_prev] - t_wall) < np.abs(sp_t[j] - t_wall), j_prev, j)
+    pos = local + offset[nearest]
+    t = mission_time(t_wall)
+    follow = (t >= 0.0) & (t <= plan.t_end)
+    err = (
+        np.linalg.norm(pos[follow] - tr.position(t[follow]), axis=-1)
+        if follow.any()
+        else np.zeros(0)
+    )
+    goal = np.asarray(tr.position(plan.t_end), dtype=float)
+    arrival = _arrival(rows, drone, t_wall, pos, goal)
+    return DroneTrack(drone, t, pos, t[follow], err, arrival, goal)
+
+
+def _separation(tracks: list[DroneTrack]) -> tuple[np.ndarray, ...]:
+    """Separation on one grid where every drone has telemetry: (grid, min distance, pair)."""
+    lo = max(float(tr.t[0]) for tr in tracks)
+    hi = min(float(tr.t[-1]) for tr in tracks)
+    if len(tracks) < 2 or not hi > lo:
+        return (np.zeros(0),) * 2 + (np.zeros(0, dtype=int),) * 2
+    grid = np.append(np.arange(lo, hi, SEPARATION_STEP), hi)
+    at = [np.argsort(tr.t, kind="stable") for tr in tracks]  # a message held back comes late
+    stack = np.stack(
+        [
+            np.stack([np.interp(grid, tr.t[o], tr.pos[o, a]) for a in range(3)], axis=-1)
+            for tr, o in zip(tracks, at, strict=True)
+        ]
+    )
+    sep, pa, pb = min_pair_distance(stack)
+    return grid, sep, pa, pb
 
 
 def _arrival(

@@ -23,6 +23,13 @@ hold: the first control point, zero velocity and acceleration. After its last se
 its final position. :meth:`freeze` / :meth:`freeze_all` hold the last setpoint sent (zero
 velocity and acceleration) for link loss or a fleet hold; ``freeze_all`` also pauses the
 mission clock, so that :meth:`resume` continues the plan from where the fleet stopped.
+
+**Clock segments.** The mission clock is piecewise linear in monotonic time: ``on_clock(wall,
+mission, rate)`` is called (and :attr:`SetpointStream.clock_segments` extended) whenever it
+(re)starts, stands still or runs on: from monotonic ``wall`` on, ``t = mission + rate * (now -
+wall)`` (``rate`` 0 while it stands still), replacing whatever was said for ``wall`` and later.
+A stall is reported once it is over, with its beginning in the past. :func:`mission_times`
+evaluates such a list (a flight log's, for the report) exactly as :meth:`mission_time` does.
 """
 
 from __future__ import annotations
@@ -54,6 +61,7 @@ __all__ = [
     "SendFn",
     "SetpointStream",
     "StreamStats",
+    "mission_times",
 ]
 
 log = logging.getLogger(__name__)
@@ -63,6 +71,9 @@ MAX_RATE_HZ = 100.0
 MAX_LEAD = 2.0  # s: a setpoint lead beyond this is no lag compensation
 
 SendFn = Callable[[str, float | None, np.ndarray, np.ndarray, np.ndarray], Awaitable[None] | None]
+#: ``on_clock(wall, mission, rate)``: from monotonic ``wall`` on, mission time is
+#: ``mission + rate * (now - wall)``
+ClockFn = Callable[[float, float, float], None]
 
 
 class Clock(Protocol):
@@ -214,6 +225,9 @@ class SetpointStream:
     run ahead of the mission clock, so that a vehicle that follows its setpoints that late
     flies the plan on time (a lag compensation); the ``t_plan`` passed to ``send`` stays the
     mission time of the tick.
+
+    ``on_clock(wall, mission, rate)``: told of every change of the mission clock (module
+    docstring, *Clock segments*); an exception it raises is logged and otherwise ignored.
     """
 
     def __init__(
@@ -228,6 +242,7 @@ class SetpointStream:
         history: int = 65536,
         slip_on_stall: bool = False,
         lead: Mapping[str, tuple[float, float]] | None = None,
+        on_clock: ClockFn | None = None,
     ) -> None:
         if not (math.isfinite(rate_hz) and 0.0 < rate_hz <= MAX_RATE_HZ):
             raise ValueError(f"rate_hz must be in (0, {MAX_RATE_HZ:g}], got {rate_hz}")
@@ -254,6 +269,8 @@ class SetpointStream:
         }
         self.slip_on_stall = slip_on_stall
         self._slips: list[tuple[float, float]] = []  # (monotonic stall start, its length)
+        self._on_clock = on_clock
+        self._segments: list[tuple[float, float, float]] = []  # (wall, mission, rate)
         self._epoch: float | None = None
         self._k = 0  # next deadline index
         self._t_start: float | None = None
@@ -339,6 +356,7 @@ class SetpointStream:
                 if at < now:
                     at = self._deadline(k + 1)
         self._t_start = float(at)
+        self._clock_changed(self._t_start, 0.0, self.time_scale)
         return self._t_start
 
     def mission_time(self, now: float | None = None) -> float | None:
@@ -395,6 +413,8 @@ class SetpointStream:
         if self._t_start is not None and self._paused_at is None:
             t = self._last_t if self._last_t is not None else self.mission_time()
             self._paused_at = t
+            if t is not None:
+                self._clock_changed(self._clock.monotonic(), t, 0.0)
         self._resume_pending = False
 
     def resume(self) -> dict[str, float]:
@@ -424,6 +444,21 @@ class SetpointStream:
     def slipped(self) -> float:
         """Wall seconds the mission clock stood still for stalls (``slip_on_stall``)."""
         return sum(length for _, length in self._slips)
+
+    @property
+    def clock_segments(self) -> list[tuple[float, float, float]]:
+        """Every (wall, mission, rate) told to ``on_clock`` so far, in that order."""
+        return list(self._segments)
+
+    def _clock_changed(self, wall: float, mission: float, rate: float) -> None:
+        """Record a clock segment and tell ``on_clock`` (whose failure must not stop us)."""
+        seg = (float(wall), float(mission), float(rate))
+        self._segments.append(seg)
+        if self._on_clock is not None:
+            try:
+                self._on_clock(*seg)
+            except Exception as exc:
+                log.warning("on_clock%r failed: %r", seg, exc)
 
     def measured_rates(self) -> dict[str, float]:
         """Setpoints per drone over the last second (cheap: for a live display)."""
@@ -495,8 +530,11 @@ class SetpointStream:
                     self._missed += j - self._k
                     if self.slip_on_stall and self._t_start is not None and not self.paused:
                         begin, length = self._deadline(self._k), (j - self._k) * self.period
+                        held = (begin - self._t_start) * self.time_scale
                         self._t_start += length
                         self._slips.append((begin, length))
+                        self._clock_changed(begin, held, 0.0)
+                        self._clock_changed(begin + length, held, self.time_scale)
                     self._k = j
                     deadline = self._deadline(j)
                     if until is not None and deadline >= until:
@@ -518,6 +556,8 @@ class SetpointStream:
             self._t_start = deadline - self._paused_at / self.time_scale - self.period
             self._paused_at = None
             self._resume_pending = False
+            self._clock_changed(deadline, (deadline - self._t_start) * self.time_scale,
+                                self.time_scale)  # fmt: skip
         t = self._tick_time(deadline)
         pos, vel, acc = self._sample(t)
         for d, held in self._frozen.items():
@@ -547,3 +587,26 @@ class SetpointStream:
                 q.popleft()
         self._lateness_last.add(clock.monotonic() - deadline)
         self._ticks += 1
+
+
+def mission_times(
+    segments: Sequence[tuple[float, float, float]], wall: np.ndarray | Sequence[float] | float
+) -> np.ndarray:
+    """Mission time at each ``wall`` time from clock segments ``(wall, mission, rate)`` in the
+    order they were told (each replaces the ones before for its ``wall`` and later; module
+    docstring); before the second, the first one's line (extended back before its ``wall``).
+    ``ValueError`` without segments."""
+    starts: list[float] = []  # from when each kept segment holds (the first: always before)
+    kept: list[tuple[float, float, float]] = []
+    for seg in segments:
+        while len(kept) > 1 and starts[-1] >= seg[0]:
+            starts.pop()
+            kept.pop()
+        starts.append(-math.inf if not kept else float(seg[0]))
+        kept.append((float(seg[0]), float(seg[1]), float(seg[2])))
+    if not kept:
+        raise ValueError("no clock segments")
+    w0, m0, r0 = (np.array(x) for x in zip(*kept, strict=True))
+    t = np.asarray(wall, dtype=float)
+    i = np.searchsorted(np.array(starts), t, side="right") - 1
+    return m0[i] + r0[i] * (t - w0[i])

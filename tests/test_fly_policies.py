@@ -28,6 +28,7 @@ from test_fly import (
 )
 
 from gcs_bezier.mission import mission_to_dict, parse_mission
+from gcs_bezier.report import analyse
 from gcs_bezier.service import (
     EXIT_ABORTED,
     EXIT_INTERRUPTED,
@@ -500,7 +501,7 @@ def test_preflight_warns_when_the_setpoint_loss_failsafe_is_faster_than_detectio
     run(main())
 
 
-def test_a_stalled_ground_loop_is_not_a_lost_link() -> None:
+def test_a_stalled_ground_loop_is_not_a_lost_link(tmp_path: Path) -> None:
     """Two 0.4 s stalls of the event loop mid-flight (a busy machine; the mock shares the loop,
     so the vehicles stall too): no position is read for longer than the 0.35 s that means a
     silent link, yet that is no link loss, and the flight completes. (Below the mock's 0.5 s
@@ -516,7 +517,8 @@ def test_a_stalled_ground_loop_is_not_a_lost_link() -> None:
             lines: list[str] = []
             # 0.4 s wall is 2 sim s of stale setpoints: the drones really fall behind by more
             # than the default hold threshold, which is right but not what this test is about
-            service = FlightService(mission, config(max_tracking_error=8.0), say=lines.append)
+            cfg = config(max_tracking_error=8.0, log_dir=tmp_path)
+            service = FlightService(mission, cfg, say=lines.append)
             # 0.4 s wall is 2 sim s: longer than PX4's offboard loss (COM_OF_LOSS_T 1 s), as a
             # stall would not be at real speed; the operating rule for real vehicles applies
             _slow_failsafe(fleet)
@@ -534,5 +536,11 @@ def test_a_stalled_ground_loop_is_not_a_lost_link() -> None:
             # 2 sim s on stale setpoints is a flight no plan covers (1.86 m for R = 2 m seen;
             # 1.0 m before the mission clock stood still for stalls): arrival only
             _assert_arrived(mission, rec.rows, separated=False)
+            # the report is on the live service's time base (the mission clock stood still for
+            # the stalls in both): the same tracking error, not the 0.9-1.0 m it once read
+            rep = analyse(tmp_path)
+            for track in rep.tracks:
+                live = result.drones[track.id].max_tracking_error
+                assert track.max_tracking_error == pytest.approx(live, abs=0.05), track.id
 
     run(main())

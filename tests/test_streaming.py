@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from gcs_bezier.plan import BezierSegment, Plan, Trajectory
-from gcs_bezier.streaming import Phase, RealClock, SetpointStream
+from gcs_bezier.streaming import Phase, RealClock, SetpointStream, mission_times
 
 EPOCH = 1000.0
 
@@ -454,3 +454,65 @@ def test_lead_sends_each_axis_of_the_plan_ahead_and_stops_at_its_end() -> None:
         assert np.allclose(p, tb.position(t)) and np.allclose(v, tb.velocity(t))
     with pytest.raises(ValueError, match="lead of a"):
         SetpointStream(plan, rec, clock=clock, lead={"a": (-0.1, 0.0)})
+
+
+# -- clock segments ------------------------------------------------------------------------
+
+
+def test_clock_segments_give_the_mission_time_of_every_tick_across_stalls_and_a_pause() -> None:
+    """on_clock is told of the start, each stall (once it is over: stood still from its
+    beginning, running again from its end), the pause and the resume; mission_times() of what
+    it was told is the t_plan of every tick sent, and the stream's own mission_time."""
+    clock = FakeClock()
+    rec = Recorder(clock)
+    told: list[tuple[float, float, float]] = []
+    stream = SetpointStream(hand_plan(), rec, rate_hz=20.0, clock=clock, time_scale=2.0,
+                            slip_on_stall=True, on_clock=lambda *seg: told.append(seg))  # fmt: skip
+    rec.hooks[("b", 5)] = stream.start  # t = 0 at tick 6
+    rec.hooks[("a", 20)] = lambda: setattr(clock, "t", clock.t + 0.503)  # stall: 9 ticks
+    rec.hooks[("a", 40)] = lambda: setattr(clock, "t", clock.t + 0.2)  # stall: 3 ticks
+    rec.hooks[("b", 50)] = stream.freeze_all
+    rec.hooks[("b", 60)] = stream.resume
+    run(stream, until=EPOCH + 5.0)
+    assert told == stream.clock_segments
+    start = EPOCH + 6 / 20.0
+    assert told[0] == (start, 0.0, 2.0)
+    begin, held = EPOCH + 21 / 20.0, (21 - 6) / 20.0 * 2.0
+    assert told[1] == pytest.approx((begin, held, 0.0))
+    assert told[2] == pytest.approx((begin + 9 / 20.0, held, 2.0))
+    assert [s[2] for s in told] == [2.0, 0.0, 2.0, 0.0, 2.0, 0.0, 2.0]
+    sent = [(t, at) for t, *_, at in rec.of("a") if t is not None]
+    t_plan, at = np.array(sent).T
+    deadline = EPOCH + np.floor((at - EPOCH) * 20.0 + 1e-6) / 20.0  # one 3 ms late
+    np.testing.assert_allclose(mission_times(told, deadline), t_plan, atol=1e-9)
+    later = np.array([clock.t, clock.t + 1.0])
+    np.testing.assert_allclose(
+        mission_times(told, later), [stream.mission_time(x) for x in later], atol=1e-9
+    )
+
+
+def test_mission_times_before_the_start_and_a_stall_reported_late() -> None:
+    """Before the first segment its line extended back (negative mission time before the
+    start); a segment replaces every one told before it for its wall time and later."""
+    segs = [(10.0, 0.0, 5.0)]
+    np.testing.assert_allclose(mission_times(segs, [9.0, 10.0, 11.0]), [-5.0, 0.0, 5.0])
+    # the clock was scheduled to start at 10 but the ground stalled from 9.5 to 10.5
+    segs += [(9.5, -2.5, 0.0), (10.5, -2.5, 5.0)]
+    np.testing.assert_allclose(
+        mission_times(segs, [9.0, 9.6, 10.2, 11.0, 12.0]), [-5.0, -2.5, -2.5, 0.0, 5.0]
+    )
+    with pytest.raises(ValueError):
+        mission_times([], [1.0])
+
+
+def test_a_failing_on_clock_does_not_stop_the_stream() -> None:
+    clock = FakeClock()
+    rec = Recorder(clock)
+
+    def broken(*seg: float) -> None:
+        raise RuntimeError("log full")
+
+    stream = SetpointStream(hand_plan(), rec, rate_hz=20.0, clock=clock, on_clock=broken)
+    stream.start()
+    run(stream, until=EPOCH + 1.0)
+    assert stream.stats().ticks == 20 and stream.clock_segments == [(EPOCH, 0.0, 1.0)]

@@ -5,12 +5,23 @@ when the ground got round to reading it: network delay and a busy event loop can
 LOCAL_POSITION_NED hundreds of milliseconds old by the time it is handled, and a drone flying
 at 3 m/s would then look a metre off its plan when it is not.
 
-The offset between the two clocks is estimated as the minimum, over all samples, of
-``received - boot / rate``: every sample arrives late by some latency >= 0, so the least
-delayed one is the best estimate (the same idea as NTP's minimum filter). The estimate may rise
-by ``drift`` seconds per second so that a slow crystal on either side cannot pin it to an old
-minimum; a boot clock that goes back by more than ``reboot_jump`` means the vehicle rebooted,
-and the estimate starts again.
+The model is ``local = boot / rate + offset``. The offset is estimated as the minimum, over all
+samples, of ``received - boot / rate``: every sample arrives late by some latency >= 0, so the
+least delayed one is the best estimate (the same idea as NTP's minimum filter). The estimate
+may rise by ``drift`` seconds per second so that a slow crystal on either side cannot pin it
+to an old minimum; a boot clock that goes back by more than ``reboot_jump`` means the vehicle
+rebooted, and the estimate starts again.
+
+**Rate.** The rate starts at the nominal one (1 for a real vehicle, a sped-up simulator's speed
+factor), but a SITL under load runs its clock at 0.95-0.98 of that: 1.5 s of error a minute.
+So the rate is fitted online from a sliding window (``fit_window`` local seconds) of the least
+delayed sample of each ``fit_bin`` seconds: the *lower envelope* of the (boot, received) points
+(the line below every point that minimises the summed delays, i.e. the lower convex hull edge
+over the mean boot time: the minimum-latency line fit of NTP clock discipline and of Moon,
+Skelly & Towsley, "Estimation and removal of clock skew from network delay measurements",
+1999). The nominal rate is kept while it misplaces the window's ends by less than the drift
+allowance plus ``rate_slack``, so that a steady clock is left exactly as it was; once the fit
+is taken it follows the clock (the rate survives a reboot, the window does not).
 
 The minimum filter cannot see a constant one-way delay. TIMESYNC round trips can: the vehicle
 read its clock somewhere between our request and its reply, so the midpoint of the shortest
@@ -26,16 +37,47 @@ from collections import deque
 
 import numpy as np
 
-__all__ = ["BootClock", "boot_clock_offset", "combined_offset"]
+__all__ = ["BootClock", "boot_clock_offset", "combined_offset", "lower_envelope"]
 
 SYNC_SLACK = 0.005  # s the two estimates may disagree by beyond a round trip (clock jitter)
+RATE_SLACK = 0.005  # s the nominal rate may misplace a fit window's ends by, beyond the drift
+CHANGE_SPAN = 2.0  # s of newest samples that, all above the fitted line, show a rate change
+
+
+def lower_envelope(x: np.ndarray, y: np.ndarray) -> tuple[float, float] | None:
+    """Slope and intercept of the line ``y = a x + c`` below every point that minimises the
+    summed residuals: the lower convex hull edge over the mean of ``x`` (a linear program
+    whose optimum is that hull edge; Moon et al. 1999). ``x`` ascending. None for fewer than
+    two distinct ``x``."""
+    x = np.asarray(x, dtype=float)
+    y = np.asarray(y, dtype=float)
+    if len(x) < 2 or not x[-1] > x[0]:
+        return None
+    hull: list[int] = []  # Andrew's monotone chain, lower part
+    for i in range(len(x)):
+        while len(hull) >= 2:
+            j, k = hull[-2], hull[-1]
+            if (x[k] - x[j]) * (y[i] - y[j]) - (y[k] - y[j]) * (x[i] - x[j]) > 0:
+                break  # a left turn: k stays on the lower hull
+            hull.pop()
+        hull.append(i)
+    hx, hy = x[hull], y[hull]
+    e = int(np.clip(np.searchsorted(hx, float(np.mean(x)), side="right") - 1, 0, len(hx) - 2))
+    if not hx[e + 1] > hx[e]:
+        return None
+    a = float((hy[e + 1] - hy[e]) / (hx[e + 1] - hx[e]))
+    return a, float(hy[e] - a * hx[e])
 
 
 class BootClock:
-    """Min-filter estimate of ``local = boot / rate + offset`` from (boot, received) pairs.
+    """Min-filter estimate of ``local = boot / rate + offset`` from (boot, received) pairs,
+    the rate fitted online (module docstring).
 
-    ``rate`` is vehicle seconds per local second (1 for a real vehicle; a sped-up simulator's
-    speed factor). Times are seconds; ``boot`` is the vehicle's, ``received`` local monotonic.
+    ``rate`` (the argument) is the nominal vehicle seconds per local second (1 for a real
+    vehicle; a sped-up simulator's speed factor); the attribute ``rate`` is the estimate in
+    use, ``nominal_rate`` the argument, ``rate_fitted`` whether the fit has replaced it. Times
+    are seconds; ``boot`` is the vehicle's, ``received`` local monotonic. ``fit_window`` None:
+    the rate stays nominal.
     """
 
     def __init__(
@@ -44,24 +86,37 @@ class BootClock:
         drift: float = 1e-4,
         reboot_jump: float = 1.0,
         sync_window: float = 30.0,
+        *,
+        fit_window: float | None = 60.0,
+        fit_bin: float = 0.5,
+        fit_min_span: float = 3.0,
+        rate_slack: float = RATE_SLACK,
     ) -> None:
         if not (rate > 0 and math.isfinite(rate)):
             raise ValueError(f"clock rate must be > 0, got {rate}")
+        self.nominal_rate = rate
         self.rate = rate
+        self.rate_fitted = False
         self.drift = drift
         self.reboot_jump = reboot_jump
         self.offset: float | None = None  # the minimum filter's
         self.samples = 0
         self.sync_window = sync_window
-        self._exchanges: deque[tuple[float, float, float]] = deque()  # (received, rtt, offset)
+        self.fit_window = fit_window
+        self.fit_bin = fit_bin
+        self.fit_min_span = fit_min_span
+        self.rate_slack = rate_slack
+        # (received, rtt, boot, midpoint): the offset is worked out with the rate of the moment
+        self._exchanges: deque[tuple[float, float, float, float]] = deque()
+        self._bins: deque[tuple[float, float]] = deque()  # least delayed (boot, received)
+        self._bin_key: int | None = None
         self._last_boot: float | None = None
         self._last_received = 0.0
 
     def observe(self, boot: float, received: float) -> None:
         """One message: the vehicle's ``boot`` time and the local time it was ``received``."""
         if self._last_boot is not None and boot < self._last_boot - self.reboot_jump:
-            self.offset = None  # rebooted: its old clock says nothing about the new one
-            self._exchanges.clear()
+            self._restart()  # rebooted: its old clock says nothing about the new one
         sample = received - boot / self.rate
         if self.offset is None:
             self.offset = sample
@@ -71,6 +126,71 @@ class BootClock:
         self._last_boot = boot
         self._last_received = received
         self.samples += 1
+        if self.fit_window is not None:
+            self._add_to_window(boot, received)
+
+    def _restart(self) -> None:
+        """After a reboot: no offset, no exchanges, an empty fit window (the rate is kept: the
+        same computer runs the new boot as slowly as the old)."""
+        self.offset = None
+        self._exchanges.clear()
+        self._bins.clear()
+        self._bin_key = None
+
+    def _add_to_window(self, boot: float, received: float) -> None:
+        """Keep the least delayed sample of each ``fit_bin``; refit when a bin closes."""
+        key = math.floor(received / self.fit_bin)
+        if key == self._bin_key:
+            b, r = self._bins[-1]
+            if received - boot / self.rate < r - b / self.rate:
+                self._bins[-1] = (boot, received)
+            return
+        self._bin_key = key
+        self._refit()  # over the closed bins
+        self._bins.append((boot, received))
+        assert self.fit_window is not None
+        while self._bins[0][1] < received - self.fit_window:
+            self._bins.popleft()
+
+    def _refit(self) -> None:
+        """Lower-envelope fit of the window (at least ``fit_min_span`` s of it, or the
+        ``CHANGE_SPAN`` since a rate change or reboot once fitted); the nominal rate is left
+        while it misplaces the window by less than the drift allowance and ``rate_slack``."""
+        if len(self._bins) < 3:
+            return
+        win = np.array(self._bins)
+        span = win[-1, 1] - win[0, 1]
+        if span < (CHANGE_SPAN if self.rate_fitted else self.fit_min_span):
+            return
+        fit = self._fit(win)
+        if fit is None:
+            return
+        a, c = fit
+        if not self.rate_fitted:
+            misplaced = abs(a - 1.0 / self.nominal_rate) * (win[-1, 0] - win[0, 0])
+            if misplaced <= self.drift * span + self.rate_slack:
+                return
+            self.rate_fitted = True
+        self.rate = 1.0 / a
+        self.offset = c  # the minimum over the window on the fitted line
+
+    def _fit(self, win: np.ndarray) -> tuple[float, float] | None:
+        """The window's lower envelope; when its newest samples all lie above it by more than
+        ``rate_slack`` the rate has changed: the window is cut to the samples since then."""
+        b, r = win[:, 0], win[:, 1]
+        fit = lower_envelope(b, r)
+        if fit is None or not fit[0] > 0:
+            return None
+        resid = r - (fit[0] * b + fit[1])
+        recent = r >= r[-1] - CHANGE_SPAN
+        if not self.rate_fitted or resid[recent].min() <= self.rate_slack:
+            return fit
+        close = np.flatnonzero(resid <= 0.5 * self.rate_slack)
+        start = int(close[-1]) + 1 if len(close) else 0
+        for _ in range(start):
+            self._bins.popleft()
+        fit = lower_envelope(b[start:], r[start:])
+        return fit if fit is not None and fit[0] > 0 else None
 
     def observe_exchange(self, boot: float, sent: float, received: float) -> None:
         """A TIMESYNC round trip: request ``sent`` and reply ``received`` (local), the reply
@@ -80,7 +200,7 @@ class BootClock:
             return
         if self._last_boot is not None and boot < self._last_boot - self.reboot_jump:
             return  # from before a reboot the other messages have already shown
-        self._exchanges.append((received, rtt, 0.5 * (sent + received) - boot / self.rate))
+        self._exchanges.append((received, rtt, boot, 0.5 * (sent + received)))
         while self._exchanges and self._exchanges[0][0] < received - self.sync_window:
             self._exchanges.popleft()
 
@@ -88,8 +208,8 @@ class BootClock:
         """(round trip, offset) of the shortest exchange of the last ``sync_window`` s."""
         if not self._exchanges:
             return None, None
-        _, rtt, offset = min(self._exchanges, key=lambda e: e[1])
-        return rtt, offset
+        _, rtt, boot, mid = min(self._exchanges, key=lambda e: e[1])
+        return rtt, mid - boot / self.rate
 
     @property
     def sync_offset(self) -> float | None:
@@ -128,9 +248,8 @@ def boot_clock_offset(
     """Offline offset with ``local = boot / rate + offset`` from a whole log: the minimum filter
     of the module docstring over every sample, corrected by the shortest TIMESYNC round trip
     among ``exchanges`` (rows of vehicle boot time, request sent, reply received) if any. The
-    rate is given, not fitted: a fit from the delays of a busy ground computer is worse than
-    knowing that a vehicle's clock runs at real time (or at a simulator's speed factor);
-    crystal drift, ~50 ppm, is microseconds here."""
+    rate is given, not fitted (a flight report replays :class:`BootClock` instead, which fits
+    it as the live service did)."""
     boot = np.asarray(boot, dtype=float)
     received = np.asarray(received, dtype=float)
     if len(boot) == 0:

@@ -140,7 +140,8 @@ class TelemetryState:
         self.position: tuple[float, float, float] | None = None
         self.velocity: tuple[float, float, float] | None = None
         self.position_time: float | None = None  # local monotonic time of receipt
-        self.position_measured: float | None = None  # local time the vehicle measured it
+        # local time the vehicle measured it: its time_boot_ms on boot_clock (rate fitted)
+        self.position_measured: float | None = None
         self.time_boot_ms: int | None = None
         self.boot_clock = BootClock(clock_rate)
         self.geodetic: tuple[float, float, float] | None = None

@@ -277,6 +277,7 @@ class FlightService:
             drones=[a.id for a in ctx.agents],
             time_scale=cfg.speed_factor,
             slip_on_stall=True,  # a stalled ground must not send the fleet racing after its plan
+            on_clock=self._log_clock,
             lead=(
                 {a.id: setpoint_lead(a.link.flavor) for a in ctx.agents}
                 if cfg.lag_compensation
@@ -285,6 +286,10 @@ class FlightService:
         )
         self._stream_task = asyncio.create_task(ctx.stream.run(), name="setpoints")
         return ctx.stream
+
+    def _log_clock(self, wall: float, t_plan: float, rate: float) -> None:
+        """The mission clock from ``wall`` on (log clock), for the report's time base."""
+        self.ctx.log.write("clock", wall=wall - self.ctx.log.t0, t_plan=t_plan, rate=rate)
 
     async def _fly(self) -> None:
         ctx = self.ctx
