@@ -357,10 +357,18 @@ class Obstacle(_Model):
 
 class Geofence(_Model):
     """An axis-aligned box of the fleet frame (NED metres) that every drone keeps inside at
-    every instant. NED: ``max`` of z is the floor (down is positive), ``min`` the ceiling."""
+    every instant. NED: ``max`` of z is the floor (down is positive), ``min`` the ceiling.
+
+    ``upload``: ``gcs-bezier fly`` also uploads it to every vehicle (fence mission items and
+    parameters), so that the autopilot enforces it by itself if the ground or the link dies;
+    ``on_breach`` is what the autopilot then does by itself: ``hold`` (stop and hover where it
+    is: PX4 Hold, ArduPilot Brake), ``land``, ``rtl`` (flies across the fleet) or ``report``.
+    """
 
     min: Vec
     max: Vec
+    on_breach: Literal["hold", "land", "rtl", "report"] = "hold"
+    upload: Annotated[bool, Strict()] = True
 
     @model_validator(mode="after")
     def _check_order(self) -> Geofence:

@@ -20,7 +20,8 @@ and ``velocity`` (local NED tuples about the vehicle's origin, as the vehicle es
 ``estimate_ready`` (bool), ``boot_time`` (sim s), ``home`` (lat, lon, alt AMSL),
 ``local_origin`` (lat, lon, alt of the spawn point), ``battery_remaining`` (percent),
 ``physics`` (the vehicle model), ``behaviour``, ``streams`` (the
-:class:`~sitl_mock.telemetry.Streams`), ``stats`` (counters), ``config``.
+:class:`~sitl_mock.telemetry.Streams`), ``fence`` (the :class:`~sitl_mock.fence.FenceServer`:
+uploaded fence items, kept across reboots), ``stats`` (counters), ``config``.
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from sitl_mock import telemetry
 from sitl_mock.behaviour import make_behaviour
 from sitl_mock.behaviour.base import as_int, finite, statustext
+from sitl_mock.fence import FENCE, FenceServer
 from sitl_mock.geo import MapProjection, projection
 from sitl_mock.model import make_model
 from sitl_mock.params import ParamTable
@@ -116,6 +118,8 @@ class Autopilot:
         )
         self.behaviour = make_behaviour(self)
         self.streams = telemetry.Streams(self.behaviour.default_rates)
+        # the fence items survive a reboot (stored like the parameters)
+        self.fence = FenceServer(self.behaviour.fence_rules, self.behaviour.on_fence_loaded)
         self._boot(config.boot_time)
 
     # -- boot ------------------------------------------------------------------------------
@@ -477,12 +481,47 @@ class Autopilot:
     def _on_request_data_stream(self, msg: mavlink.MAVLink_message, now: float) -> list:
         return self.behaviour.request_data_stream(msg, now)
 
+    # -- mission protocol: the geofence only (sitl_mock.fence); other types are empty --------
+    @staticmethod
+    def _src(msg: mavlink.MAVLink_message) -> tuple[int, int]:
+        return msg.get_srcSystem(), msg.get_srcComponent()
+
     def _on_mission_request_list(self, msg: mavlink.MAVLink_message, now: float) -> list:
+        if msg.mission_type == FENCE:
+            return self.fence.request_list(self._src(msg))
         return [
             mavlink.MAVLink_mission_count_message(
                 msg.get_srcSystem(), msg.get_srcComponent(), 0, msg.mission_type
             )
         ]
+
+    def _on_mission_count(self, msg: mavlink.MAVLink_message, now: float) -> list:
+        if msg.mission_type == FENCE:
+            return self.fence.count(self._src(msg), msg.count, now)
+        src = self._src(msg)
+        return [
+            mavlink.MAVLink_mission_ack_message(
+                src[0], src[1], M.MAV_MISSION_UNSUPPORTED, msg.mission_type
+            )
+        ]
+
+    def _on_mission_item_int(self, msg: mavlink.MAVLink_message, now: float) -> list:
+        if msg.mission_type != FENCE:
+            return []
+        return self.fence.item(self._src(msg), msg, now)
+
+    def _on_mission_request_int(self, msg: mavlink.MAVLink_message, now: float) -> list:
+        if msg.mission_type != FENCE:
+            return []
+        return self.fence.send_item(self._src(msg), msg.seq)
+
+    def _on_mission_clear_all(self, msg: mavlink.MAVLink_message, now: float) -> list:
+        if msg.mission_type not in (FENCE, M.MAV_MISSION_TYPE_ALL):
+            return []
+        return self.fence.clear(self._src(msg))
+
+    def _on_mission_ack(self, msg: mavlink.MAVLink_message, now: float) -> list:
+        return []  # the end of a download: nothing to do
 
     # -- parameters --------------------------------------------------------------------------
     def _on_param_request_list(self, msg: mavlink.MAVLink_message, now: float) -> list:
@@ -670,6 +709,7 @@ class Autopilot:
             if self.program is Program.RTL and self.armed:
                 self._rtl_step()
             b.after_step(t, out)
+            b.fence_step(t, out)
         self._drain(dt)
         return out
 
@@ -733,6 +773,7 @@ class Autopilot:
                 if can_send(msg_id, now):
                     out.append(builders[msg_id](self, now))
         self.behaviour.unrequested(now, out)
+        out += self.fence.tick(now)
         return out
 
     _HANDLERS = {
@@ -747,4 +788,9 @@ class Autopilot:
         "SET_POSITION_TARGET_GLOBAL_INT": _on_set_position_target_global_int,
         "REQUEST_DATA_STREAM": _on_request_data_stream,
         "MISSION_REQUEST_LIST": _on_mission_request_list,
+        "MISSION_COUNT": _on_mission_count,
+        "MISSION_ITEM_INT": _on_mission_item_int,
+        "MISSION_REQUEST_INT": _on_mission_request_int,
+        "MISSION_CLEAR_ALL": _on_mission_clear_all,
+        "MISSION_ACK": _on_mission_ack,
     }

@@ -246,6 +246,11 @@ def test_geofence_flight_stays_inside() -> None:
             pos = np.array([(r.north, r.east, r.down) for r in rec.rows])
             lo, hi = np.array(fence["min"]), np.array(fence["max"])
             assert np.all(pos >= lo - TRACKING_TOLERANCE) and np.all(pos <= hi + TRACKING_TOLERANCE)
+            # every vehicle got the fence (one 4-vertex polygon) and the action to take itself
+            for v in fleet.vehicles:
+                assert [len(p) for p in v.fence.polygons()] == [4]
+                assert v.params["GF_ACTION"] == 2  # Hold: the mission's default on_breach
+                assert v.params["GF_MAX_VER_DIST"] == pytest.approx(7.0, abs=0.01)
 
     run(main())
 

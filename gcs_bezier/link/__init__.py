@@ -3,7 +3,8 @@
 Modules, one concern each: :mod:`.url` (connection URLs), :mod:`.transport` (UDP / TCP /
 serial), :mod:`.connection` (codec, sender filtering, signing), :mod:`.commands` (COMMAND_ACK
 matching, retries), :mod:`.telemetry` (vehicle state, rates), :mod:`.flavor` (PX4 vs
-ArduPilot modes), :mod:`.drone` (:class:`DroneLink`, what the flight service uses).
+ArduPilot modes), :mod:`.drone` (:class:`DroneLink`, what the flight service uses), :mod:`.fence`
+(the geofence over the mission protocol).
 
 It knows nothing about plans or missions.
 """
@@ -12,6 +13,7 @@ from .commands import ActionResult, CommandResult
 from .connection import MavConnection, parse_signing_key, read_signing_key_file
 from .drone import TYPE_MASK_PVA, TYPE_MASK_PVA_YAW, DroneLink
 from .errors import LinkError, LinkTimeout
+from .fence import FenceError, FenceItem, clear_fence, download_fence, upload_fence
 from .flavor import Flavor, ModeSpec, decode_mode, detect_flavor, mode_spec
 from .telemetry import DEFAULT_RATES, TelemetryState
 from .url import LinkURL, parse_url
@@ -21,6 +23,8 @@ __all__ = [
     "CommandResult",
     "DEFAULT_RATES",
     "DroneLink",
+    "FenceError",
+    "FenceItem",
     "Flavor",
     "LinkError",
     "LinkTimeout",
@@ -30,10 +34,13 @@ __all__ = [
     "TYPE_MASK_PVA",
     "TYPE_MASK_PVA_YAW",
     "TelemetryState",
+    "clear_fence",
     "decode_mode",
     "detect_flavor",
+    "download_fence",
     "mode_spec",
     "parse_signing_key",
     "read_signing_key_file",
     "parse_url",
+    "upload_fence",
 ]

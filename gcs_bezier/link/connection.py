@@ -218,6 +218,11 @@ class MavConnection:
         """Call ``handler(msg)`` for every accepted message (in the event loop, keep it short)."""
         self._handlers.append(handler)
 
+    def remove_handler(self, handler: Handler) -> None:
+        """Stop calling ``handler`` (no error if it was not registered)."""
+        if handler in self._handlers:
+            self._handlers.remove(handler)
+
     async def wait_message(
         self, predicate: Callable[[Message], bool], timeout: float, what: str = "message"
     ) -> Message:

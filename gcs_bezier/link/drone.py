@@ -78,6 +78,22 @@ def decode_param_value(value: float, param_type: int, flavor: Flavor) -> float:
     return float(struct.unpack(fmt, raw[: struct.calcsize(fmt)])[0])
 
 
+def encode_param_value(value: float, param_type: int, flavor: Flavor) -> float:
+    """The PARAM_SET float field for a value: integer types bit for bit on PX4 (inverse of
+    :func:`decode_param_value`), the number itself otherwise."""
+    fmt = _INT_PARAM_TYPES.get(param_type)
+    if fmt is None or flavor is not Flavor.PX4:
+        return float(value)
+    raw = struct.pack(fmt, int(round(value))).ljust(4, b"\x00")
+    return float(struct.unpack("<f", raw)[0])
+
+
+def _same_param(got: float, want: float, param_type: int) -> bool:
+    if param_type in _INT_PARAM_TYPES:
+        return got == round(want)
+    return abs(got - want) <= 1e-6 * max(1.0, abs(want))  # a float32 of the value
+
+
 def _vec3(v: Vec3, name: str) -> tuple[float, float, float]:
     if len(v) != 3:
         raise ValueError(f"{name} must have 3 components, got {len(v)}")
@@ -91,6 +107,7 @@ def _vec3(v: Vec3, name: str) -> tuple[float, float, float]:
 #: TAKEOFF 3.0-3.4 s after the ACK and leaves the ground 3.8 s after it (recorded)
 TAKEOFF_CONFIRM = 8.0
 
+
 class DroneLink:
     """One drone: connection, ground heartbeat, telemetry state, commands, setpoints.
 
@@ -99,8 +116,10 @@ class DroneLink:
     MAV_COMP_ID_MISSIONPLANNER; 191 MAV_COMP_ID_ONBOARD_COMPUTER on a companion).
     ``signing_key``: 32 bytes, 64 hex digits or a passphrase; outgoing frames are signed and
     unsigned incoming ones dropped unless ``allow_unsigned``.
-    ``clock_rate``: the vehicle's seconds per local second (1, or a sped-up simulator's speed
-    factor), for :class:`~.clock.BootClock`.
+    ``clock_rate``: the vehicle's nominal seconds per local second (1, or a sped-up
+    simulator's speed factor), where :class:`~.clock.BootClock` starts; it fits the rate the
+    vehicle's clock really runs at (:attr:`vehicle_clock_rate`), which places
+    ``state.position_measured``.
     """
 
     def __init__(
@@ -242,6 +261,11 @@ class DroneLink:
         """Measured Hz of each message type received over the last 2 s."""
         return self.state.rates.rates()
 
+    @property
+    def vehicle_clock_rate(self) -> float:
+        """The vehicle's boot-clock seconds per local second, as fitted (BootClock.rate)."""
+        return self.state.boot_clock.rate
+
     def boot_ms(self) -> int:
         """Milliseconds since this link was created (for setpoint ``time_boot_ms``)."""
         return int((time.monotonic() - self._t0) * 1000) & 0xFFFFFFFF
@@ -328,6 +352,53 @@ class DroneLink:
     async def read_param(self, name: str, timeout: float = 1.0, retries: int = 2) -> float:
         """PARAM_REQUEST_READ by name: the value of the PARAM_VALUE that answers (see
         :func:`decode_param_value`); LinkTimeout after ``retries`` more tries."""
+        m = await self._param_exchange(name, self._param_read_request(name), timeout, retries)
+        return decode_param_value(m.param_value, m.param_type, self.flavor)
+
+    async def set_param(
+        self,
+        name: str,
+        value: float,
+        *,
+        param_type: int | None = None,
+        timeout: float = 1.0,
+        retries: int = 2,
+    ) -> float:
+        """PARAM_SET and read-back: the value the vehicle's PARAM_VALUE echo reports.
+
+        ``param_type`` (MAV_PARAM_TYPE): None asks the vehicle first (PARAM_REQUEST_READ), as
+        PX4 wants integers bit for bit in the float field.  LinkError when the echoed value is
+        not the one asked for (the vehicle clamped or refused it); LinkTimeout without echo.
+        """
+        if not math.isfinite(value):
+            raise ValueError(f"parameter {name}: value must be finite, got {value}")
+        if param_type is None:
+            first = await self._param_exchange(
+                name, self._param_read_request(name), timeout, retries
+            )
+            param_type = int(first.param_type)
+        request = M.MAVLink_param_set_message(
+            self.conn.peer_system or 0,
+            1,
+            name.encode()[:16],
+            encode_param_value(value, param_type, self.flavor),
+            param_type,
+        )
+        m = await self._param_exchange(name, request, timeout, retries)
+        got = decode_param_value(m.param_value, m.param_type, self.flavor)
+        if not _same_param(got, value, param_type):
+            raise LinkError(f"{self.url}: PARAM_SET {name}={value:g}: the vehicle kept {got:g}")
+        return got
+
+    def _param_read_request(self, name: str) -> Message:
+        return M.MAVLink_param_request_read_message(
+            self.conn.peer_system or 0, 1, name.encode()[:16], -1
+        )
+
+    async def _param_exchange(
+        self, name: str, request: Message, timeout: float, retries: int
+    ) -> Message:
+        """Send ``request`` until the PARAM_VALUE of ``name`` answers (``retries`` more)."""
 
         def answers(m: Any) -> bool:
             if m.get_type() != "PARAM_VALUE":
@@ -337,18 +408,13 @@ class DroneLink:
             )
             return str(pid).rstrip("\x00") == name
 
-        request = M.MAVLink_param_request_read_message(
-            self.conn.peer_system or 0, 1, name.encode()[:16], -1
-        )
         for attempt in range(retries + 1):
             self.conn.send(request)
             try:
-                m = await self.conn.wait_message(answers, timeout, f"PARAM_VALUE {name}")
+                return await self.conn.wait_message(answers, timeout, f"PARAM_VALUE {name}")
             except LinkTimeout:
                 if attempt == retries:
                     raise
-                continue
-            return decode_param_value(m.param_value, m.param_type, self.flavor)
         raise AssertionError("unreachable")
 
     async def request_message(self, msg_id: int) -> CommandResult:

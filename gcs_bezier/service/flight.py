@@ -218,6 +218,7 @@ class FlightService:
         await preflight.check_vehicle_limits(ctx)
         preflight.resolve_budget(ctx, self._explicit_tracking_limit)
         await preflight.check_failsafes(ctx)
+        await preflight.upload_geofences(ctx)
         await plan_flight(ctx, airborne=ctx.airborne_start)
 
     def _result(self, status: int, reason: str, flight_time: float | None) -> FlightResult:

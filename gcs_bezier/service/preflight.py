@@ -17,6 +17,7 @@ from ..mission import Mission
 from .agent import DroneAgent
 from .config import EXIT_NOT_READY, EXIT_USAGE, FlightConfig, FlightError, Stage
 from .context import FlightContext
+from .fence import GeofenceUnusable, upload_geofence
 from .lag import DEFAULT_TRACKING_TOLERANCE
 from .vehicle_limits import check_limits, clamped, read_vehicle_limits
 
@@ -30,6 +31,7 @@ __all__ = [
     "loss_detection_time",
     "preflight",
     "resolve_budget",
+    "upload_geofences",
 ]
 
 MIN_POSITION_TIMEOUT = 0.3  # wall s: a busy event loop must not look like a silent link
@@ -345,3 +347,42 @@ async def check_failsafes(ctx: FlightContext) -> None:
             )
 
     await asyncio.gather(*(one(a) for a in ctx.agents))
+
+
+async def upload_geofences(ctx: FlightContext) -> None:
+    """The mission's geofence onto every vehicle (fence items, its parameters, read back),
+    so that each enforces it by itself if the ground or the link dies (docs/operations.md,
+    "Geofence on the vehicle"); a FlightError naming the vehicle's answer if one refuses."""
+    fence = ctx.mission.geofence
+    if fence is None or not fence.upload:
+        return
+    if ctx.config.dry_run:
+        ctx.say("dry run: the geofence is not uploaded (nothing on the vehicles is changed)")
+        return
+    assert ctx.flavor is not None
+    flavor = ctx.flavor
+
+    async def one(a: DroneAgent) -> str | None:
+        st = a.link.state
+        assert a.origin is not None and st.origin is not None
+        # home as the vehicle has it, moved with its origin (--level-ground moves that)
+        home = st.home if st.home is not None else st.origin
+        home = (home[0], home[1], home[2] + a.origin[2] - st.origin[2])
+        try:
+            up = await upload_geofence(
+                a.link, fence, ctx.fleet_frame, a.origin, a.projection, flavor, home=home
+            )
+        except (GeofenceUnusable, LinkError) as exc:
+            return f"{a.id}: {exc}"
+        ctx.log.write("fence", a.id, lines=up.lines)
+        return None
+
+    errors = [e for e in await asyncio.gather(*(one(a) for a in ctx.agents)) if e]
+    if errors:
+        raise FlightError(
+            EXIT_NOT_READY, "\n  ".join(["preflight failed: geofence upload:", *errors])
+        )
+    ctx.say(
+        f"geofence uploaded to every drone and read back: each takes its on_breach action "
+        f"({fence.on_breach}) by itself outside it"
+    )

@@ -18,6 +18,15 @@ project's reference recordings).
 * LAND descends at LAND_SPEED below LAND_ALT_LOW, reports ON_GROUND
   :data:`LAND_COMPLETE_DELAY` after touchdown and disarms :data:`LAND_DISARM_DELAY` later;
   on the ground armed and idle it disarms after DISARM_DELAY.
+* Geofence (``AC_Fence.cpp``, ``AC_PolyFence_loader.cpp``, ArduCopter ``fence.cpp``): checked
+  at 25 Hz in every mode, GUIDED included, while FENCE_ENABLE = 1, for the FENCE_TYPE bits:
+  1 max altitude (height above home >= FENCE_ALT_MAX), 2 circle (FENCE_RADIUS about home),
+  4 the uploaded polygons (in the local frame, ArduPilot's projection about the EKF origin),
+  8 min altitude (enabled only once the vehicle is FENCE_MARGIN above FENCE_ALT_MIN, "Min Alt
+  fence enabled (auto enable)").  A new breach while armed: "<fences> breached" (notice), then
+  unless FENCE_ACTION is 0: disarm on the ground, LAND when more than 100 m outside, else
+  1 RTL (LAND if refused), 2 LAND, 4 BRAKE (LAND if refused); 3 and 5 (SmartRTL, not modelled)
+  fall back to RTL / LAND.  "Fence breach cleared" once back inside.
 """
 
 from __future__ import annotations
@@ -37,6 +46,7 @@ from sitl_mock.behaviour.base import (
     statustext,
     yaw_fields,
 )
+from sitl_mock.fence import FenceRules, distance_outside, inside_polygon
 from sitl_mock.physics import Target
 from sitl_mock.programs import Program
 
@@ -57,6 +67,36 @@ TAKEOFF_DONE = 0.02  # fraction of the takeoff altitude: within it the takeoff i
 LAND_COMPLETE_DELAY = 1.5  # touchdown to ON_GROUND (recorded 1.5-1.6 s)
 LAND_DISARM_DELAY = 0.5  # ON_GROUND to the disarm in LAND (recorded 0.44-0.55 s)
 FORCE_ARM = 2989  # ArduPilot's own force-arm value
+SEV_NOTICE = M.MAV_SEVERITY_NOTICE
+FENCE_CHECK_INTERVAL = 0.04  # s, Copter::fence_checks_async (25 Hz)
+FENCE_GIVE_UP_DISTANCE = 100.0  # m, AC_FENCE_GIVE_UP_DISTANCE: farther out, LAND
+F_ALT_MAX, F_CIRCLE, F_POLYGON, F_ALT_MIN = 1, 2, 4, 8  # AC_FENCE_TYPE_*
+FENCE_NAMES = ("Max Alt", "Circle", "Polygon", "Min Alt")  # AC_Fence::get_fence_names
+#: FENCE_ACTION -> modes tried in turn (AC_Fence::Action; SmartRTL is not modelled)
+FENCE_ACTIONS = {1: ("RTL", "LAND"), 2: ("LAND",), 3: ("RTL", "LAND"), 4: ("BRAKE", "LAND"),
+                 5: ("LAND",)}  # fmt: skip
+#: MissionItemProtocol(_Fence).cpp: MISSION_REQUEST, again after 1 s, given up after 8 s
+#: (OPERATION_CANCELLED), INVALID_SEQUENCE for an item out of sequence, the fence validated
+#: when complete (validate_fence), read back as MAV_FRAME_GLOBAL with z = 0
+FENCE_RULES = FenceRules(
+    request_int=False,
+    resend=1.0,
+    give_up=8.0,
+    wrong_seq_ack=M.MAV_MISSION_INVALID_SEQUENCE,
+    validate_each=False,
+    keeps_frame=False,
+    timeout_text="Fence upload timeout",
+    failed_text="Fence validation failed",
+)
+
+
+def fence_names(fences: int) -> str:
+    """The names of the fences in a bitmask, as AC_Fence::get_fence_names writes them."""
+    names = [n for i, n in enumerate(FENCE_NAMES) if fences >> i & 1]
+    text = names[0] if len(names) == 1 else ", ".join(names[:-1]) + " and " + names[-1]
+    return text + (" fences" if len(names) > 1 else " fence")
+
+
 STOPPED_SPEED = 0.1  # m/s: a stopping vehicle holds its position below this
 
 CAPABILITIES = (
@@ -104,6 +144,7 @@ class ArduPilotBehaviour(Behaviour):
     disarm_text = "Disarming motors"
     checks_target_component = False  # recorded: a command to component 42 is ACKed
     default_rates = telemetry.ARDUPILOT_DEFAULT_RATES
+    fence_rules = FENCE_RULES
     programs = {
         "GUIDED": Program.SETPOINT,
         "LAND": Program.LAND,
@@ -121,6 +162,8 @@ class ArduPilotBehaviour(Behaviour):
         self.arm_delay = ARM_DELAY * scale if c.arm_delay is None else c.arm_delay
         self.boot_state_time = BOOT_STATE_TIME * min(1.0, scale)
         self.spool_up = SPOOL_UP if c.spool_up is None else float(c.spool_up)
+        self._polygons: list[list[tuple[float, float]]] = []  # (north, east) about the origin
+        self._exclusions: list[list[tuple[float, float]]] = []
 
     def boot(self, now: float) -> None:
         self._next_timesync = now + TIMESYNC_FIRST
@@ -131,6 +174,9 @@ class ArduPilotBehaviour(Behaviour):
         self._takeoff_t0: float | None = None
         self._touchdown: float | None = None
         self._land_complete: float | None = None
+        self._fence_next = now
+        self._breaches = 0
+        self._floor_on = False
 
     # -- readiness -------------------------------------------------------------------------
     def _age(self, now: float) -> float:
@@ -437,6 +483,74 @@ class ArduPilotBehaviour(Behaviour):
         p = self.ap.params
         xy = p["RTL_SPEED"] if p["RTL_SPEED"] > 0 else p["WPNAV_SPEED"]
         return xy / 100.0, p["WPNAV_SPEED_UP"] / 100.0, p["WPNAV_SPEED_DN"] / 100.0
+
+    # -- geofence --------------------------------------------------------------------------
+    def on_fence_loaded(self, out: list) -> None:
+        """The loader's polygons in the local frame; FENCE_TOTAL as write_fence sets it."""
+        ap = self.ap
+        proj = ap.local_proj.project
+        self._polygons = [[proj(*v) for v in poly] for poly in ap.fence.polygons()]
+        self._exclusions = [[proj(*v) for v in poly] for poly in ap.fence.polygons(False)]
+        total = sum(len(p) for p in self._polygons + self._exclusions)
+        ap.params["FENCE_TOTAL"] = total + 2 if total >= 3 else 0
+
+    def _fence_check(self, texts: list[str]) -> tuple[int, float]:
+        """(bitmask of the enabled fences breached now, largest distance outside, m)."""
+        ap = self.ap
+        p = ap.params
+        kinds = int(p["FENCE_TYPE"])
+        pos = ap.position
+        alt = ap.home_local[2] - pos[2]
+        floor_up = alt >= p["FENCE_ALT_MIN"] + p["FENCE_MARGIN"]
+        if kinds & F_ALT_MIN and not self._floor_on and floor_up:
+            self._floor_on = True
+            texts.append("Min Alt fence enabled (auto enable)")
+        found: dict[int, float] = {}
+        if kinds & F_ALT_MAX and alt >= p["FENCE_ALT_MAX"]:
+            found[F_ALT_MAX] = alt - p["FENCE_ALT_MAX"]
+        home = math.hypot(pos[0] - ap.home_local[0], pos[1] - ap.home_local[1])
+        if kinds & F_CIRCLE and home >= p["FENCE_RADIUS"]:
+            found[F_CIRCLE] = home - p["FENCE_RADIUS"]
+        if kinds & F_POLYGON:
+            out = [q for q in self._polygons if not inside_polygon(pos[0], pos[1], q)]
+            out += [q for q in self._exclusions if inside_polygon(pos[0], pos[1], q)]
+            if out:
+                found[F_POLYGON] = max(distance_outside(pos[0], pos[1], q) for q in out)
+        if self._floor_on and kinds & F_ALT_MIN and alt <= p["FENCE_ALT_MIN"]:
+            found[F_ALT_MIN] = p["FENCE_ALT_MIN"] - alt
+        return sum(found), max(found.values(), default=0.0)
+
+    def fence_step(self, now: float, out: list) -> None:
+        ap = self.ap
+        if now + 1e-9 < self._fence_next:
+            return
+        self._fence_next = now + FENCE_CHECK_INTERVAL
+        if int(ap.params["FENCE_ENABLE"]) != 1:
+            self._breaches, self._floor_on = 0, False
+            return
+        texts: list[str] = []
+        breaches, distance = self._fence_check(texts)
+        new = breaches & ~self._breaches
+        on_ground = ap.physics.on_ground
+        if self._breaches and not breaches and not on_ground:
+            texts.append("Fence breach cleared")
+        self._breaches = breaches
+        if new and ap.armed and not on_ground:
+            texts.append(f"{fence_names(new)} breached")
+        out.extend(statustext(SEV_NOTICE, t) for t in texts)
+        if new and ap.armed and int(ap.params["FENCE_ACTION"]) != 0:
+            self._fence_action(int(ap.params["FENCE_ACTION"]), distance, now, out)
+
+    def _fence_action(self, action: int, distance: float, now: float, out: list) -> None:
+        """Copter::fence_check: disarm on the ground, LAND far out, else the action's modes."""
+        if self.ap.physics.on_ground:
+            self.ap.do_disarm("Disarming motors", out)
+            return
+        far = distance > FENCE_GIVE_UP_DISTANCE
+        modes_ = ("LAND",) if far else FENCE_ACTIONS.get(action, ("RTL", "LAND"))
+        for name in modes_:
+            if self.switch(name, now, out) == M.MAV_RESULT_ACCEPTED:
+                return
 
     def other_command(self, command: int, p: tuple[float, ...], now: float) -> int | None:
         if command == M.MAV_CMD_DO_SET_CAM_TRIGG_DIST:

@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from sitl_mock.fence import FenceRules
 from sitl_mock.physics import NAN, Target
 from sitl_mock.programs import Program
 
@@ -78,6 +79,10 @@ class Behaviour:
     disarm_text = "Disarming motors"
     default_rates: dict[int, float] = {}
     programs: dict[str, Program] = {}
+    fence_rules = FenceRules(
+        request_int=True, resend=1.0, give_up=5.0, wrong_seq_ack=None, validate_each=True,
+        keeps_frame=True,
+    )  # fmt: skip
 
     def __init__(self, ap: Autopilot) -> None:
         self.ap = ap
@@ -200,6 +205,13 @@ class Behaviour:
 
     def after_step(self, now: float, out: list) -> None:
         """Transitions after the physics step (takeoff and landing detection, disarm)."""
+
+    def on_fence_loaded(self, out: list) -> None:
+        """A new fence was stored (``ap.fence.items``); append what the vehicle says."""
+
+    def fence_step(self, now: float, out: list) -> None:
+        """Check the vehicle against its fence and take the breach action (every sub-step;
+        the flavor keeps its own check rate)."""
 
     def takeoff_target(self, now: float) -> Target | None:
         """What the GUIDED_TAKEOFF program tracks now."""

@@ -15,6 +15,15 @@
 * Land detector: "Landing detected" :data:`LAND_DETECT_SOFT` after a crawl touchdown
   (:data:`LAND_DETECT_HARD` after a faster one), "Disarmed by landing" COM_DISARM_LAND later.
 * No "Mode: X" status texts.
+* Geofence (``navigator/geofence.cpp``, ``navigator_main.cpp``, commander ``geofenceCheck.cpp``
+  and ``failsafe/failsafe.cpp``): checked every :data:`GEOFENCE_CHECK_INTERVAL` while GF_ACTION
+  is not 0 (None), in every mode, OFFBOARD included: the uploaded polygons (lat/lon PNPOLY),
+  GF_MAX_VER_DIST above home's altitude and GF_MAX_HOR_DIST from home (each 0 = off).  A
+  polygon that does not contain home is dropped at upload ("Geofence invalid, doesn't contain
+  Home position").  A breach while armed: "Geofence: ..." (critical), then for GF_ACTION 2 / 3
+  / 5 "Failsafe activated" and AUTO.LOITER (hold where it stops) / AUTO.RTL / AUTO.LAND, 4
+  terminates (disarm), 1 only warns.  The action is taken once per breach (the mock's reading
+  of the failsafe's OnModeChangeOrDisarm clear condition).
 """
 
 from __future__ import annotations
@@ -35,6 +44,7 @@ from sitl_mock.behaviour.base import (
     statustext,
     yaw_fields,
 )
+from sitl_mock.fence import FenceRules, inside_polygon
 from sitl_mock.physics import NAN, Target
 from sitl_mock.programs import Program
 
@@ -58,6 +68,22 @@ DISARM_LATENCY = 0.0
 #: PX4's event texts end in a tab on the wire (recorded: "Failsafe activated\t")
 EVENT_END = "\t"
 MPC_LAND_ALT3 = 1.0  # m, PX4's default: below this AUTO.LAND crawls at MPC_LAND_CRWL
+GEOFENCE_CHECK_INTERVAL = 0.2  # s, Navigator::geofence_breach_check
+#: GF_ACTION -> mode of the geofence failsafe (geofence_violation_action; "" = terminate)
+GEOFENCE_ACTIONS = {2: "AUTO.LOITER", 3: "AUTO.RTL", 4: "", 5: "AUTO.LAND"}
+#: mavlink_mission.cpp: MISSION_REQUEST_INT, again after the 250 ms retry timeout, 5 s protocol
+#: timeout (no ACK), out-of-sequence items ignored, a polygon of < 3 vertices refused at once
+FENCE_RULES = FenceRules(
+    request_int=True,
+    resend=0.25,
+    give_up=5.0,
+    wrong_seq_ack=None,
+    validate_each=True,
+    keeps_frame=True,
+    no_transfer_text="IGN MISSION_ITEM: No transfer\t",
+    busy_text="WPM: REJ. CMD: Busy\t",
+    cancel_ack=False,
+)
 
 CAPABILITIES = (
     M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
@@ -107,6 +133,7 @@ class PX4Behaviour(Behaviour):
     disarm_text = "Disarmed by external command"
     mode_ack_count = 2  # recorded: PX4 v1.16 ACKs every DO_SET_MODE twice
     default_rates = telemetry.PX4_DEFAULT_RATES
+    fence_rules = FENCE_RULES
     programs = {
         "AUTO.TAKEOFF": Program.TAKEOFF,
         "AUTO.LAND": Program.LAND,
@@ -114,6 +141,10 @@ class PX4Behaviour(Behaviour):
         "OFFBOARD": Program.SETPOINT,
         **{name: Program.DESCEND for name in NEEDS_RC},
     }
+
+    def __init__(self, ap) -> None:  # noqa: ANN001 - the Autopilot core
+        super().__init__(ap)
+        self._gf_polygons: list[list[tuple[float, float]]] = []  # kept across reboots
 
     def boot(self, now: float) -> None:
         self.setpoint_seen = False  # any offboard setpoint since boot (base_mode STABILIZE)
@@ -124,6 +155,8 @@ class PX4Behaviour(Behaviour):
         self._landed_detected: float | None = None
         self._prev_vd = 0.0
         self._ramp_start: float | None = None
+        self._gf_next = now  # next geofence check
+        self._gf_breached = False
 
     # -- readiness -------------------------------------------------------------------------
     def offboard_signal(self, now: float) -> bool:
@@ -389,6 +422,65 @@ class PX4Behaviour(Behaviour):
             if restore:
                 ap.set_mode(restore)
                 self._failsafe_from = ""
+
+    # -- geofence --------------------------------------------------------------------------
+    def on_fence_loaded(self, out: list) -> None:
+        """Geofence::_updateFence: keep the inclusion polygons that contain home (and the
+        vehicle, when it flies with GF_ACTION set)."""
+        ap = self.ap
+        keep = []
+        flying = ap.armed and not ap.physics.on_ground and ap.params["GF_ACTION"] != 0
+        lat, lon, _ = ap.geodetic()
+        for poly in ap.fence.polygons():
+            if not inside_polygon(ap.home[0], ap.home[1], poly):
+                text = "Geofence invalid, doesn't contain Home position"
+            elif flying and not inside_polygon(lat, lon, poly):
+                text = "Geofence invalid, doesn't contain current vehicle position"
+            else:
+                keep.append(poly)
+                continue
+            out.append(statustext(SEV_CRIT, text + EVENT_END))
+        self._gf_polygons = keep
+
+    def _geofence_breaches(self) -> list[str]:
+        """The "Geofence: ..." texts of what is breached now (geofenceCheck.cpp)."""
+        ap = self.ap
+        p = ap.params
+        lat, lon, alt = ap.geodetic()
+        out = []
+        if p["GF_MAX_HOR_DIST"] > 0:
+            pos, home = ap.position, ap.home_local
+            if math.hypot(pos[0] - home[0], pos[1] - home[1]) >= p["GF_MAX_HOR_DIST"]:
+                out.append("Geofence: exceeding maximum distance to Home")
+        if p["GF_MAX_VER_DIST"] > 0 and alt - ap.home[2] >= p["GF_MAX_VER_DIST"]:
+            out.append("Geofence: exceeding maximum altitude above Home")
+        if any(not inside_polygon(lat, lon, poly) for poly in self._gf_polygons):
+            out.append("Geofence: approaching or outside geofence")
+        return out
+
+    def fence_step(self, now: float, out: list) -> None:
+        ap = self.ap
+        if now + 1e-9 < self._gf_next:
+            return
+        self._gf_next = now + GEOFENCE_CHECK_INTERVAL
+        action = int(ap.params["GF_ACTION"])
+        texts = self._geofence_breaches() if action != 0 and ap.armed else []
+        if texts and not self._gf_breached:
+            out.extend(statustext(SEV_CRIT, t) for t in texts)
+            self._geofence_action(action, out)
+        self._gf_breached = bool(texts)
+
+    def _geofence_action(self, action: int, out: list) -> None:
+        mode = GEOFENCE_ACTIONS.get(action)
+        if mode is None:
+            return  # 1: warning only
+        ap = self.ap
+        out.append(statustext(SEV_CRIT, "Failsafe activated" + EVENT_END))
+        self._failsafe_from = ""
+        if mode:
+            ap.set_mode(mode, failsafe=True)
+        else:
+            ap.do_disarm("Disarmed by failsafe", out)
 
     def descent_speed(self) -> float:
         """AUTO.LAND's profile (FlightTaskAuto): MPC_Z_V_AUTO_DN above MPC_LAND_ALT1, blending
