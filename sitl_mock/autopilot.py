@@ -84,6 +84,9 @@ class VehicleConfig:
     arm_delay: float | None = None  # ArduPilot: arming checks pass
     spool_up: float | None = None  # ArduPilot: NAV_TAKEOFF to the start of the climb, s
     clock_rate: float = 1.0  # vehicle boot-clock seconds per sim second
+    #: m its origin altitude (a GPS altitude at boot) is off the true ground's: PX4 SITL
+    #: showed -1.7 to +0.4 m per boot; the vehicle's AMSL figures carry it, the truth does not
+    origin_alt_error: float = 0.0
     wind: object | None = None  # a sitl_mock.model wind spec (None: still air)
     noise: object | None = None  # a sitl_mock.model estimate-noise spec (None: exact estimate)
     seed: int = 0
@@ -110,7 +113,7 @@ class Autopilot:
         self._fleet_proj = MapProjection(origin[0], origin[1])
         self.spawn = (float(config.spawn_ned[0]), float(config.spawn_ned[1]))
         lat, lon = self._fleet_proj.reproject(*self.spawn)
-        self.local_origin = (lat, lon, float(origin[2]))
+        self.local_origin = (lat, lon, float(origin[2]) + float(config.origin_alt_error))
         self.local_proj = projection(self.flavor, lat, lon)
         self.model_kind = config.model or self.flavor
         self.physics = make_model(

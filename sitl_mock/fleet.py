@@ -114,6 +114,8 @@ class MockFleet:
     ``model`` picks the vehicle model ("ideal", "px4", "ardupilot"; None: the flavor's fitted
     model), ``clock_rate`` the vehicle boot-clock seconds per sim second (a slow SITL: 0.95),
     ``wind`` and ``noise`` the seeded disturbances of :mod:`sitl_mock.model` (off: None).
+    ``origin_alt_error``: metres each vehicle's origin altitude is off the true ground's (one
+    number for all, or one per vehicle; PX4 SITL showed -1.7 to +0.4 m per boot).
 
     ``signing_key`` (32 bytes, 64 hex digits or a passphrase, shared by every vehicle) turns on
     MAVLink 2 signing: each vehicle signs all it sends and drops unsigned or badly signed
@@ -144,6 +146,7 @@ class MockFleet:
         clock_rate: float = 1.0,
         wind: Any = None,
         noise: Any = None,
+        origin_alt_error: float | Sequence[float] = 0.0,
     ) -> None:
         if not isinstance(n, int) or n < 1:
             raise FleetError(f"need at least one vehicle, got {n!r}")
@@ -193,6 +196,14 @@ class MockFleet:
         self.clock_rate = float(clock_rate)
         self.wind = wind
         self.noise = noise
+        errs = (
+            [float(origin_alt_error)] * n
+            if isinstance(origin_alt_error, int | float)
+            else [float(x) for x in origin_alt_error]
+        )
+        if len(errs) != n or not all(math.isfinite(x) for x in errs):
+            raise FleetError(f"origin_alt_error: one number or {n}, got {origin_alt_error!r}")
+        self.origin_alt_error = errs
         try:
             self.signing_key = None if signing_key is None else parse_signing_key(signing_key)
         except SigningError as e:
@@ -252,6 +263,7 @@ class MockFleet:
                     boot_time=-self.boot_stagger(i),
                     model=self.model,
                     clock_rate=self.clock_rate,
+                    origin_alt_error=self.origin_alt_error[i],
                     wind=self.wind,
                     noise=self.noise,
                 )

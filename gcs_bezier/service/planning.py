@@ -99,9 +99,12 @@ async def plan_piece(
     if floor is None:
         floor = np.full(len(ctx.agents), -ctx.config.min_transit_altitude)
         # a geofence floor near the ground would let the piece dip below the transit
-        # altitude: keep its floor above it (the budget shrinks the fence by e again)
+        # altitude: keep its floor above it (the budget shrinks the fence by e again). One
+        # floor serves the fleet: the highest ground's, but never above a start or a goal
+        # (grounds spread by per-boot origin altitudes; preflight warned of that)
         e = ctx.tracking_tolerance or 0.0
-        ceiling_down = float(np.min(ground_down(ctx) + floor)) + e
+        lowest_end = float(np.max(np.r_[starts[:, 2], goals[:, 2]])) + 1e-3
+        ceiling_down = max(float(np.min(ground_down(ctx) + floor)), lowest_end) + e
     plan = await asyncio.to_thread(
         plan_between, m, what, f"{m.name}-{label}", starts, goals, floor_down, ceiling_down
     )
