@@ -153,3 +153,19 @@ def test_position_measured_of_a_mock_whose_clock_runs_at_096() -> None:
     assert np.abs(err[late]).max() < 0.025
     fixed = received[0] + (boot - boot[0]) / 1000.0 / speed  # the fixed rate, first sample
     assert (truth - fixed)[-1] > 0.04 * (truth[-1] - truth[0]) * 0.8
+
+
+def test_a_backlog_is_not_taken_for_a_clock_rate() -> None:
+    """A ground that reads the messages later and later (a backlog growing 0.1 s per second,
+    as an overloaded event loop does) looks to the lower envelope like a clock 9 % slow; its
+    TIMESYNC replies are read late too, so the fit is refused and the nominal rate kept. A
+    backlog that drains looks like a fast clock, which no clock is: refused as well."""
+    for growth in (0.1, -0.1):
+        clock = BootClock(4.0)
+        local = np.arange(0.0, 30.0, 0.02)
+        backlog = 3.0 + growth * local
+        for k, (t, d) in enumerate(zip(local, backlog, strict=True)):
+            clock.observe(4.0 * t, OFFSET + t + 0.002 + d)
+            if k % 50 == 0:  # TIMESYNC with every HEARTBEAT; its reply waits in the backlog
+                clock.observe_exchange(4.0 * (t + 0.002), OFFSET + t, OFFSET + t + 0.004 + d)
+        assert clock.rate == 4.0 and not clock.rate_fitted, growth

@@ -116,3 +116,33 @@ def test_a_gust_pushing_a_drone_off_its_plan_makes_the_fleet_hold() -> None:
             assert min_separation(rec.rows, n) >= mission.limits.safety_distance
 
     run(main())
+
+
+def test_positions_read_late_make_the_fleet_hold() -> None:
+    """Mid-flight d2's link delay grows by 0.5 s of wall time per second (as a ground reading
+    a growing backlog would see it): its positions keep arriving, so no link is silent, but the
+    service sees d2 further and further in the past. After 1 s beyond 0.3 s late the fleet
+    holds, saying why."""
+
+    async def main() -> None:
+        n = 3
+        port = free_port_block(n)
+        mission = parse_mission(example_data(port, n))
+        async with MockFleet(n, speed_factor=SPEED, base_port=port, origin=ORIGIN, **FAST) as fleet:
+            service = FlightService(mission, config(max_tracking_error=50.0), say=lambda s: None)
+            flight = asyncio.create_task(service.run())
+            await _following(service, flight, service.mission_start + 0.5)
+
+            async def grow() -> None:
+                while fleet.faults(1).latency < 3.0 * SPEED:
+                    fleet.faults(1).latency += 0.5 * 0.02 * SPEED  # sim s, every 0.02 s wall
+                    await asyncio.sleep(0.02)
+
+            growing = asyncio.create_task(grow())
+            result = await flight
+            growing.cancel()
+            assert result.status == EXIT_ABORTED, result.reason
+            assert "d2's positions are read" in result.reason and "flies blind" in result.reason
+            assert "link lost" not in result.reason
+
+    run(main())

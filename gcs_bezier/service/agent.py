@@ -32,6 +32,7 @@ class DroneAgent:
         self.max_tracking_error = 0.0
         self.tracked_at: float | None = None  # position_measured of the last tracking sample
         self.tracking_error: float | None = None  # m, the latest sample
+        self.late_since: float | None = None  # monotonic s since its positions are read late
         self.hands_off = False  # it left offboard by itself: never commanded again
         self.arrival_error: float | None = None
         self._fleet_key: tuple[Any, ...] | None = None  # (position, origin, frame) converted
@@ -75,14 +76,15 @@ class DroneAgent:
     def fleet_position_at(
         self, frame: FleetFrame, when: float, speed_factor: float = 1.0
     ) -> np.ndarray | None:
-        """The measured position moved on with the measured velocity to local time ``when``
-        (at most 0.2 s of wall time): the drones' latest samples were taken at different
-        instants, and a distance between them would be off by speed x that gap."""
+        """The measured position moved with the measured velocity to local time ``when``
+        (forward or back, at most 0.2 s of wall time): the drones' latest samples were taken
+        at different instants, and a distance between them would be off by speed x that gap
+        (a sample newer than ``when`` is moved back, not compared as it is)."""
         pos = self.fleet_position(frame)
         st = self.link.state
         if pos is None or st.velocity is None or st.position_measured is None:
             return pos
-        dt = min(max(when - st.position_measured, 0.0), 0.2) * speed_factor
+        dt = min(max(when - st.position_measured, -0.2), 0.2) * speed_factor
         return pos + np.asarray(st.velocity, dtype=float) * dt
 
     def fleet_position(self, frame: FleetFrame) -> np.ndarray | None:

@@ -19,7 +19,9 @@ from .config import EXIT_SAFETY, Stage
 from .context import FlightContext
 from .preflight import MIN_POSITION_TIMEOUT, MONITOR_PERIOD
 
-__all__ = ["Monitor"]
+__all__ = ["OVERLOAD_TIME", "Monitor"]
+
+OVERLOAD_TIME = 1.0  # wall s of positions read late (a backlog, not one stall) before holding
 
 
 class Monitor:
@@ -36,7 +38,31 @@ class Monitor:
         if a.stage is Stage.FOLLOWING:
             self._measure_tracking(a)
         if self.ctx.monitoring:
+            self._check_age(a)
             self._check_separation(a)
+
+    def _check_age(self, a: DroneAgent) -> None:
+        """Positions read late for longer than :data:`OVERLOAD_TIME` (a link whose delay grew,
+        or a ground whose loop reads a backlog): the ground sees the fleet in the past, and a
+        silent-link check on arrival times cannot see that. The fleet holds."""
+        cfg = self.ctx.config
+        measured = a.link.state.position_measured
+        if measured is None:
+            return
+        now = time.monotonic()
+        age = now - measured
+        if age <= max(cfg.wall(cfg.position_timeout), MIN_POSITION_TIMEOUT):
+            a.late_since = None
+            return
+        if a.late_since is None:
+            a.late_since = now
+        elif now - a.late_since > OVERLOAD_TIME:
+            a.set_stage(Stage.FAILED, f"positions read {age:.2f} s late")
+            self.ctx.request_abort(
+                f"{a.id}'s positions are read {age:.2f} s after it measured them, for "
+                f"{now - a.late_since:.1f} s: the ground flies blind (a slow link, or an "
+                "overloaded ground: fly fewer drones per ground)"
+            )
 
     def _check_separation(self, a: DroneAgent) -> None:
         """The distance from ``a`` (as it measured itself) to every other drone at that
