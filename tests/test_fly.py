@@ -360,9 +360,7 @@ def test_a_drone_that_settles_away_from_its_goal_is_not_arrived(tmp_path: Path) 
         mission = parse_mission(example_data(port, n))
         lines: list[str] = []
         async with MockFleet(n, speed_factor=SPEED, base_port=port, origin=ORIGIN, **FAST) as fleet:
-            result = await fly_mission(
-                mission, config(arrival_tolerance=1e-6), say=lines.append
-            )
+            result = await fly_mission(mission, config(arrival_tolerance=1e-6), say=lines.append)
             assert result.status == EXIT_NOT_ARRIVED, result.reason
             assert result.reason.startswith("not arrived") and "d1" in result.reason
             for d in mission.drones:

@@ -698,7 +698,9 @@ def test_ardupilot_silent_until_asked_and_gated_by_the_estimate() -> None:
     assert {m.get_type() for _t, m in sim.tel} == {"HEARTBEAT"}
     sim.run(0.1)  # the origin is set: GPS_GLOBAL_ORIGIN and HOME_POSITION come unrequested
     assert {m.get_type() for _t, m in sim.tel} == {
-        "HEARTBEAT", "GPS_GLOBAL_ORIGIN", "HOME_POSITION"
+        "HEARTBEAT",
+        "GPS_GLOBAL_ORIGIN",
+        "HOME_POSITION",
     }
     hb = sim.hb()
     assert hb.autopilot == M.MAV_AUTOPILOT_ARDUPILOTMEGA and hb.custom_mode == 0

@@ -86,9 +86,7 @@ class Target:
     accel_z: float = INF
 
 
-def thrust_attitude(
-    acc_cmd: tuple[float, float, float], yaw: float
-) -> tuple[float, float, float]:
+def thrust_attitude(acc_cmd: tuple[float, float, float], yaw: float) -> tuple[float, float, float]:
     """(roll, pitch, yaw) in rad of a body whose thrust axis opposes g - a (NED), ZYX."""
     ax, ay, az = acc_cmd
     zx, zy, zz = -ax, -ay, GRAVITY - az

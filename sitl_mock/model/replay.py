@@ -201,8 +201,18 @@ def load_recordings(folder: Path, flavor: str) -> list[Run]:
         sp_t, lp = _read_csv(folder / f"{name}.csv")
         bt, bv = _velocity_inconsistency(lp[:, 0], lp[:, 1:4], lp[:, 4:7])
         runs.append(
-            Run(flavor, name, d["experiment"], d["summary"], sp_t, lp[:, 0], lp[:, 1:4],
-                tuple(lp[0, 4:7]), bt, bv)
+            Run(
+                flavor,
+                name,
+                d["experiment"],
+                d["summary"],
+                sp_t,
+                lp[:, 0],
+                lp[:, 1:4],
+                tuple(lp[0, 4:7]),
+                bt,
+                bv,
+            )
         )
     return runs
 
@@ -216,9 +226,18 @@ def load_compact(path: Path, flavor: str) -> list[Run]:
         lp = np.array(r["lpos_mm"], dtype=float)
         bias = np.array(r.get("bias_mm_s", []), dtype=float).reshape(-1, 4)
         runs.append(
-            Run(flavor, r["name"], r["experiment"], r["summary"], sp_t,
-                lp[:, 0] / 1000.0 + r["lp_t0"], lp[:, 1:4] / 1000.0, tuple(r["v0"]),
-                bias[:, 0] / 1000.0 + r["lp_t0"], bias[:, 1:4] / 1000.0)
+            Run(
+                flavor,
+                r["name"],
+                r["experiment"],
+                r["summary"],
+                sp_t,
+                lp[:, 0] / 1000.0 + r["lp_t0"],
+                lp[:, 1:4] / 1000.0,
+                tuple(r["v0"]),
+                bias[:, 0] / 1000.0 + r["lp_t0"],
+                bias[:, 1:4] / 1000.0,
+            )
         )
     return runs
 
@@ -235,8 +254,11 @@ def export_compact(runs: Sequence[Run], every: int = 5) -> dict:
         item = {
             "name": r.name,
             "experiment": {k2: v for k2, v in r.exp.items() if k2 != "formula"},
-            "summary": {k2: round(float(v), 4) for k2, v in r.summary.items() if k2 in FIGURES
-                        or k2 == "max_err_after_lag_m"},
+            "summary": {
+                k2: round(float(v), 4)
+                for k2, v in r.summary.items()
+                if k2 in FIGURES or k2 == "max_err_after_lag_m"
+            },
             "sp_t0": t0,
             "sp_k": k.tolist(),
             "sp_dt": round(float(np.median(r.sp_t - (t0 + 0.02 * k))), 4),
