@@ -18,6 +18,7 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
 from .faults import Faults, load_faults
@@ -221,6 +222,7 @@ class MockFleet:
         self.resyncs = 0
         self.step_errors = 0
         self._wall0 = 0.0
+        self._schedule: list[tuple[float, float]] = [(0.0, 0.0)]  # (sim from, wall t0)
         self._cpu0 = 0.0
         self._wall_end: float | None = None
         self._cpu_end: float | None = None
@@ -230,6 +232,15 @@ class MockFleet:
     def now(self) -> float:
         """Sim seconds since start (the time of the last physics step)."""
         return self._sim
+
+    def wall_time(self, sim: float | Sequence[float]) -> Any:
+        """The monotonic wall time at which the physics step of sim time ``sim`` was due (its
+        schedule, moved on by every resync), for comparing the truth with the ground's clock."""
+        t = np.asarray(sim, dtype=float)
+        sims = np.array([s for s, _ in self._schedule])
+        t0s = np.array([w for _, w in self._schedule])
+        i = np.clip(np.searchsorted(sims, t, side="right") - 1, 0, len(sims) - 1)
+        return t0s[i] + t / self.speed_factor
 
     # ------------------------------------------------------------------ lifecycle
     async def __aenter__(self) -> MockFleet:
@@ -278,6 +289,7 @@ class MockFleet:
                 self._vehs.append(v)
                 await link.start()
             self._wall0 = time.monotonic()
+            self._schedule = [(0.0, self._wall0)]
             self._cpu0 = time.process_time()
             self._task = asyncio.create_task(self._physics(), name="sitl_mock physics")
         except BaseException:
@@ -372,6 +384,7 @@ class MockFleet:
                 # Too far behind to catch up sensibly: restart the schedule from now.
                 t0 += lag
                 self.resyncs += 1
+                self._schedule.append((k * dt, t0))
             k += 1
             self._step(dt, k * dt)
             batch += 1

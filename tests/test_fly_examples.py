@@ -1,0 +1,89 @@
+"""The examples flown end to end as a user flies them, on the mock's fitted vehicle models (PX4
+and ArduCopter) with wind and gusts on: exit 0, every drone arrived, the ground truth never
+closer than R, and every drone's true position within the tracking budget e of its plan at
+the instant the mission clock gave (the mock's truth against the service's clock, not the
+service's own measurement). The budget is the flavor's default (PX4 0.6 m, ArduPilot
+0.3 m), as ``fly`` takes it without ``tracking_tolerance``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+from test_fly import FAST, ORIGIN, config, run
+
+from gcs_bezier.mission import parse_mission
+from gcs_bezier.service import EXIT_OK, FlightService
+from gcs_bezier.streaming import mission_times
+from sitl_mock import MockFleet, free_port_block, min_separation
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+WIND = {"steady": (1.5, -1.0, 0.0), "gust_sigma": 0.5}  # m/s: a light breeze, gusty
+SPEED = 2.0  # slower than the other flight tests: e is the flavor default, not a test's 0.9 m
+TRUTH_SLACK = 0.1  # m the true position may add to e: the estimate lags the truth a little
+
+
+def _mission(name: str, flavor: str, port: int) -> Any:
+    data = yaml.safe_load((EXAMPLES / f"{name}.yaml").read_text())
+    data["origin"] = dict(zip(("lat", "lon", "alt"), ORIGIN, strict=True))
+    for i, d in enumerate(data["drones"]):
+        tcp = f"tcp://127.0.0.1:{port + 10 * i}"
+        d["link"] = f"udpin://127.0.0.1:{port + i}" if flavor == "px4" else tcp
+        d["system_id"] = i + 1
+    return parse_mission(data)
+
+
+def _true_tracking(service: FlightService, fleet: MockFleet, rows: list[Any]) -> dict[str, float]:
+    """Per drone, the largest |true position - plan| over the plan, the plan evaluated at the
+    mission time the service's clock gave at the instant of each truth sample."""
+    assert service.stream is not None and service.plan is not None
+    segments = service.stream.clock_segments
+    out = {}
+    for i, tr in enumerate(service.plan.trajectories):
+        mine = [r for r in rows if r.sysid == i + 1]
+        t_sim = np.array([r.t for r in mine])
+        t_plan = mission_times(segments, fleet.wall_time(t_sim))
+        keep = (t_plan >= 0.0) & (t_plan <= service.plan.t_end)
+        truth = np.array([(r.north, r.east, r.down) for r in mine])[keep]
+        out[tr.id] = float(np.max(np.linalg.norm(truth - tr.position(t_plan[keep]), axis=1)))
+    return out
+
+
+@pytest.mark.parametrize("flavor", ["px4", "ardupilot"])
+@pytest.mark.parametrize("example", ["paper_ex2_five_drones", "swap16"])
+def test_example_flown_in_wind_on_the_fitted_model(example: str, flavor: str) -> None:
+    px4 = flavor == "px4"
+
+    async def main() -> None:
+        n = len(yaml.safe_load((EXAMPLES / f"{example}.yaml").read_text())["drones"])
+        port = free_port_block(n, step=1 if px4 else 10)
+        mission = _mission(example, flavor, port)
+        spawn = {**FAST, "spawn": "grid:5"}
+        async with MockFleet(
+            n,
+            flavor=flavor,
+            transport="udp" if px4 else "tcp",
+            speed_factor=SPEED,
+            base_port=port,
+            origin=ORIGIN,
+            wind=WIND,
+            **spawn,
+        ) as fleet:
+            rec = fleet.record(rate=25)
+            lines: list[str] = []
+            service = FlightService(mission, config(speed_factor=SPEED), say=lines.append)
+            result = await service.run()
+            rec.close()
+            e = service.tracking_tolerance
+            assert e == (0.6 if px4 else 0.3)
+            assert result.status == EXIT_OK, result.reason
+            assert all(s.stage == "done" for s in result.drones.values()), result.drones
+            r = mission.limits.safety_distance
+            assert min_separation(rec.rows, n) >= r  # ground truth, the whole flight
+            worst = _true_tracking(service, fleet, rec.rows)
+            assert max(worst.values()) <= e + TRUTH_SLACK, worst
+
+    run(main(), timeout=240.0)
