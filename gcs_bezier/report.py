@@ -75,6 +75,7 @@ PNG_NAME = "report.png"
 SUMMARY_NAME = "summary.txt"
 #: grid step of the separation curve, sim seconds
 SEPARATION_STEP = 0.02
+FAR_AWAY = 1.0e9  # m: where a drone without telemetry at an instant is put, apart from all
 _R_IN_SUMMARY = re.compile(r"\(R = ([0-9.eE+-]+) m\)")
 
 
@@ -118,6 +119,13 @@ class FlightReport:
     sep: np.ndarray
     sep_pair: tuple[np.ndarray, np.ndarray]
     result_lines: list[str] = field(default_factory=list)
+    tracking_tolerance: float | None = None  # the budget e the plans were certified with
+    clock_started: bool = True  # False: the flight ended before its mission clock started
+
+    @property
+    def max_tracking_error(self) -> float | None:
+        values = [tr.max_tracking_error for tr in self.tracks if tr.max_tracking_error is not None]
+        return max(values) if values else None
 
     @property
     def min_separation(self) -> float | None:
@@ -146,6 +154,19 @@ class FlightReport:
                 f"speed factor {self.speed_factor:.3g}",
             )
         )
+        if not self.clock_started:
+            rows.append(("mission clock", "never started: the flight ended before it (times "
+                                          "are sim seconds from the last setpoint)"))  # fmt: skip
+        e = self.tracking_tolerance
+        if e is not None:
+            worst = self.max_tracking_error
+            certified = f"plans certified {r + 2 * e:g} m apart (R + 2e)" if r is not None else ""
+            measured = "no tracking measured"
+            if worst is not None:
+                measured = f"max tracking {worst:.3f} m measured, " + (
+                    "within e" if worst <= e else "ABOVE e"
+                )
+            rows.append(("tracking budget", f"e = {e:g} m: {certified}; {measured}"))
         close = self.closest()
         if close is not None and self.min_separation is not None:
             a, b, t = close
@@ -314,9 +335,21 @@ def _analyse(d: Path, rows: list[dict[str, Any]], mission_path: str | None) -> F
     # a flight resumed after a link loss logs a new plan: measure the flight of the last one
     since = float(rows[at[-1]]["t"])
     sp = [r for r in rows if r["kind"] == "setpoint" and r["t"] >= since]
-    mission_time, k = _mission_clock(log, plan, sp, _clock_segments(rows, at[-1]))
+    budget = [r for r in rows if r["kind"] == "budget"]
+    speed = float(budget[-1].get("speed_factor", 1.0)) if budget else 1.0
+    e = budget[-1].get("tracking_tolerance") if budget else None
+    segments = _clock_segments(rows, at[-1])
+    started = bool(segments) or any(0 < (r.get("t_plan") or 0) < plan.t_end for r in sp)
+    if started:
+        mission_time, k = _mission_clock(log, plan, sp, segments)
+    elif sp:  # aborted before the clock started: the flight up to then, ending at t = 0
+        t_last = float(sp[-1]["t"])
+        mission_time, k = (lambda t: speed * (np.asarray(t, dtype=float) - t_last)), speed
+    else:
+        raise ReportError(f"{log}: no flight in the log (no setpoint was sent)")
     tracks = [
-        _track(log, rows, plan, i, sp, mission_time, k) for i in range(len(plan.trajectories))
+        _track(log, rows, plan, i, sp, mission_time, k, started)
+        for i in range(len(plan.trajectories))
     ]
     grid, sep, pa, pb = _separation(tracks)
     r, r_source = _safety_distance(d, rows, mission_path)
@@ -333,6 +366,8 @@ def _analyse(d: Path, rows: list[dict[str, Any]], mission_path: str | None) -> F
         sep=sep,
         sep_pair=(pa, pb),
         result_lines=[str(x) for x in summary[-1].get("lines", [])] if summary else [],
+        tracking_tolerance=None if e is None else float(e),
+        clock_started=started,
     )
 
 
@@ -383,8 +418,10 @@ def _track(
     sp: list[dict[str, Any]],
     mission_time: MissionClock,
     k: float,
+    followed: bool = True,
 ) -> DroneTrack:
-    """Drone ``i``'s measured track in the fleet frame, on the mission time axis."""
+    """Drone ``i``'s measured track in the fleet frame, on the mission time axis (its
+    tracking only where the mission clock ran: ``followed``)."""
     tr = plan.trajectories[i]
     drone = tr.id
     sps = [r for r in sp if r.get("drone") == drone]
@@ -408,7 +445,7 @@ def _track(
     nearest = np.where(np.abs(sp_t[j_prev] - t_wall) < np.abs(sp_t[j] - t_wall), j_prev, j)
     pos = local + offset[nearest]
     t = mission_time(t_wall)
-    follow = (t >= 0.0) & (t <= plan.t_end)
+    follow = (t >= 0.0) & (t <= plan.t_end) & followed
     err = (
         np.linalg.norm(pos[follow] - tr.position(t[follow]), axis=-1)
         if follow.any()
@@ -420,21 +457,26 @@ def _track(
 
 
 def _separation(tracks: list[DroneTrack]) -> tuple[np.ndarray, ...]:
-    """Separation on one grid where every drone has telemetry: (grid, min distance, pair)."""
-    lo = max(float(tr.t[0]) for tr in tracks)
-    hi = min(float(tr.t[-1]) for tr in tracks)
-    if len(tracks) < 2 or not hi > lo:
+    """Separation on one grid over the whole flight, between the drones that have telemetry
+    at each instant (a lost drone's track ends; the others are still measured): (grid, min
+    distance, pair), only where at least two drones are measured."""
+    if len(tracks) < 2:
         return (np.zeros(0),) * 2 + (np.zeros(0, dtype=int),) * 2
+    lo = min(float(tr.t.min()) for tr in tracks)
+    hi = max(float(tr.t.max()) for tr in tracks)
     grid = np.append(np.arange(lo, hi, SEPARATION_STEP), hi)
-    at = [np.argsort(tr.t, kind="stable") for tr in tracks]  # a message held back comes late
-    stack = np.stack(
-        [
-            np.stack([np.interp(grid, tr.t[o], tr.pos[o, a]) for a in range(3)], axis=-1)
-            for tr, o in zip(tracks, at, strict=True)
-        ]
-    )
-    sep, pa, pb = min_pair_distance(stack)
-    return grid, sep, pa, pb
+    stack, covered = [], []
+    for k, tr in enumerate(tracks):
+        o = np.argsort(tr.t, kind="stable")  # a message held back comes late
+        t = tr.t[o]
+        here = (grid >= t[0]) & (grid <= t[-1])
+        p = np.stack([np.interp(grid, t, tr.pos[o, a]) for a in range(3)], axis=-1)
+        p[~here] = (FAR_AWAY * (k + 1), 0.0, 0.0)  # unmeasured: never the closest pair
+        stack.append(p)
+        covered.append(here)
+    two = np.sum(covered, axis=0) >= 2
+    sep, pa, pb = min_pair_distance(np.stack(stack)[:, two])
+    return grid[two], sep, pa, pb
 
 
 def _arrival(
@@ -558,6 +600,9 @@ def draw_report(rep: FlightReport, path: str | os.PathLike[str]) -> None:
     if r is not None:
         ax.axhspan(0.0, r, color=_BAD, alpha=0.07, lw=0)
         ax.axhline(r, color=_BAD, lw=1.2, label=f"R = {r:g} m")
+        if rep.tracking_tolerance:
+            cert = r + 2 * rep.tracking_tolerance
+            ax.axhline(cert, color=_GREY, lw=1.0, ls="--", label=f"certified R + 2e = {cert:g} m")
     ax.set_ylabel("separation [m]", fontsize=8)
     ax.legend(fontsize=7, loc="upper right")
 
@@ -565,6 +610,12 @@ def draw_report(rep: FlightReport, path: str | os.PathLike[str]) -> None:
     for c, tr in zip(colours, rep.tracks, strict=True):
         ax.plot(tr.tracking_t, tr.tracking, color=c, lw=1.2, label=tr.id)
     top = max((tr.max_tracking_error or 0.0) for tr in rep.tracks)
+    if rep.tracking_tolerance:
+        e = rep.tracking_tolerance
+        ax.axhline(e, color=_BAD, lw=1.2, ls="--")
+        ax.annotate(f"budget e = {e:g} m", (0.0, e), xycoords=("axes fraction", "data"),
+                    xytext=(3, 2), textcoords="offset points", fontsize=7, color=_BAD)  # fmt: skip
+        top = max(top, e)
     ax.set_ylim(0.0, max(top, 1e-3) * 1.3)  # room for the legend above the curves
     ax.set_ylabel("tracking error [m]\n|flown - plan|", fontsize=8)
     if n <= 10:

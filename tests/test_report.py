@@ -44,8 +44,15 @@ def _independent(lines: list[dict[str, Any]]) -> dict[str, Any]:
     sp = [x for x in lines if x["kind"] == "setpoint"]
     timed = [(x["t"], x["t_plan"]) for x in sp if x["t_plan"] is not None]
     timed = [p for p in timed if 0 < p[1] < plan.t_end]
-    # the mission clock by least squares (two end points alone carry a loaded machine's jitter)
-    k, c = np.polyfit(*np.array(timed).T, 1)
+    # the mission clock as the live stream told it (one line: no stall in this flight); the
+    # setpoints' own log times trail their deadlines by the send latency, which a fit through
+    # them would carry (2 ms wall at 3 m/s and 5x is 3 cm)
+    clock = [x for x in lines if x["kind"] == "clock"][-1]
+    k = float(clock["rate"])
+    c = float(clock["t_plan"]) - k * float(clock["wall"])
+    # cross-check against the setpoints sent: the same clock within the send latency
+    kf, cf = np.polyfit(*np.array(timed).T, 1)
+    assert kf == pytest.approx(k, rel=0.01) and abs((c - cf) / k) < 0.02
     out: dict[str, Any] = {"speed": k, "tracking": {}, "arrival": {}, "pos": {}}
     for tr in plan.trajectories:
         mine = [x for x in sp if x["drone"] == tr.id]
@@ -92,6 +99,9 @@ def test_report_png_and_summary_agree_with_the_log(
     summary = (flight_dir / "summary.txt").read_text()
     assert summary.strip() in out.strip()
     assert "R = 2 m" in summary  # the safety distance, from the log's own summary line
+    # the budget the plans were certified with, and the measured tracking against it
+    assert re.search(r"tracking budget\s+e = 0.9 m: plans certified 3.8 m apart", summary)
+    assert "within e" in summary
 
     ref = _independent(read_log(flight_dir / "flight.jsonl"))
     sep = float(re.search(r"min separation\s+([0-9.]+) m measured", summary).group(1))
@@ -142,3 +152,56 @@ def test_report_bad_inputs_exit_2(
     err = capsys.readouterr().err
     assert "corrupt" in err and "Traceback" not in err
     assert not (tmp_path / "report.png").exists()
+
+
+def test_report_of_a_flight_aborted_before_its_mission_clock(tmp_path: Path) -> None:
+    """Aborted during the start hold (after the takeoff): no mission clock ever ran, yet the
+    report draws the flight up to then, says the clock never started, and measures no
+    tracking (there was no plan time to be on)."""
+    from gcs_bezier.report import make_report
+    from gcs_bezier.service import EXIT_ABORTED, FlightService
+
+    async def main() -> None:
+        import asyncio
+
+        port = free_port_block(2)
+        mission = parse_mission(example_data(port, 2))
+        async with MockFleet(2, speed_factor=SPEED, base_port=port, origin=ORIGIN, **FAST):
+            service = FlightService(mission, config(log_dir=tmp_path), say=lambda s: None)
+            flight = asyncio.create_task(service.run())
+            while service.stream is None:
+                assert not flight.done(), flight.result() if flight.done() else None
+                await asyncio.sleep(0.01)
+            service.request_abort("test: stop before the clock")
+            result = await flight
+            assert result.status == EXIT_ABORTED
+
+    run(main())
+    rep, lines = make_report(tmp_path)
+    assert not rep.clock_started
+    assert any("never started" in line for line in lines)
+    assert rep.max_tracking_error is None
+    for tr in rep.tracks:
+        assert float(np.max(-tr.pos[:, 2])) > 2.0  # the takeoff is in the picture
+        assert float(np.max(tr.t)) >= 0.0 and float(np.min(tr.t)) < -1.0
+    assert (tmp_path / "report.png").stat().st_size > 10_000
+
+
+def test_separation_goes_on_between_the_drones_still_measured() -> None:
+    """A drone whose telemetry ends (its link lost): the separation of the others is still
+    measured after that, and the lost one is never taken for the closest."""
+    from gcs_bezier.report import DroneTrack, _separation
+
+    def track(name: str, t: np.ndarray, y: float) -> DroneTrack:
+        pos = np.stack([t, np.full_like(t, y), np.zeros_like(t)], axis=1)
+        empty = np.zeros(0)
+        return DroneTrack(name, t, pos, empty, empty, None, pos[-1])
+
+    t = np.linspace(0.0, 10.0, 101)
+    tracks = [track("a", t, 0.0), track("b", t, 3.0), track("lost", t[:40], 1.0)]
+    grid, sep, pa, pb = _separation(tracks)
+    assert grid[0] == 0.0 and grid[-1] == 10.0
+    before = grid < 3.8
+    assert np.allclose(sep[before], 1.0)  # a-lost closest while lost is measured
+    assert np.allclose(sep[grid > 4.0], 3.0)  # then a-b, to the end
+    assert {int(pa[-1]), int(pb[-1])} == {0, 1}

@@ -315,7 +315,8 @@ def resolve_budget(ctx: FlightContext, explicit_limit: bool) -> None:
         "its plan, and a measured separation below R is a safety violation"
     )
     ctx.log.write("budget", safety_distance=r, tracking_tolerance=e,
-                  tracking_limit=ctx.tracking_limit)  # fmt: skip
+                  tracking_limit=ctx.tracking_limit,
+                  speed_factor=ctx.config.speed_factor)  # fmt: skip
 
 
 def loss_detection_time(cfg: FlightConfig) -> float:
