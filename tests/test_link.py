@@ -607,3 +607,10 @@ def test_ardupilot_takeoff_confirmed_with_the_recorded_spool_up_at_real_time() -
                 assert time.monotonic() - t0 > link.confirm_timeout  # it did need the longer wait
 
     run(main(), timeout=30)
+
+
+def test_confirmations_wait_in_the_vehicle_s_seconds_when_it_runs_slow() -> None:
+    """A simulator slowed to 0.2 of real time sends its 1 Hz HEARTBEAT every 5 wall s: a 3 s
+    confirmation would always time out (seen flying 50 mock drones at 0.2)."""
+    assert DroneLink("udpout://127.0.0.1:9", clock_rate=0.2).confirm_timeout == pytest.approx(15.0)
+    assert DroneLink("udpout://127.0.0.1:9", clock_rate=4.0).confirm_timeout == 3.0

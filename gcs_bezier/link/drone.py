@@ -156,7 +156,9 @@ class DroneLink:
         self.heartbeat_interval = heartbeat_interval
         self.auto_rates = auto_rates
         self.rates_wanted: dict[int, float] = dict(DEFAULT_RATES if rates is None else rates)
-        self.confirm_timeout = confirm_timeout
+        # a simulator slowed below real time (clock_rate < 1) confirms in its own seconds: its
+        # 1 Hz HEARTBEAT comes every 1 / clock_rate wall seconds
+        self.confirm_timeout = confirm_timeout * max(1.0, 1.0 / clock_rate)
         self.clock_rate = clock_rate
         self.link_timeout = link_timeout
         self.rate_results: dict[str, CommandResult] = {}
