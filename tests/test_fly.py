@@ -36,8 +36,8 @@ from sitl_mock import MockFleet, free_port_block, min_separation
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "paper_ex2_five_drones.yaml"
 SPEED = 5.0
-# a 4 m ground grid: drones that take off vertically stand R + 2e apart (R 2 m, e <= 0.9 m)
-FAST = dict(estimate_delay=0.2, spool_up=0.2, spawn="grid:4")
+# a 5 m ground grid: drones that take off vertically stand at least R + 2e apart (R 2 m, e <= 1 m)
+FAST = dict(estimate_delay=0.2, spool_up=0.2, spawn="grid:5")
 ORIGIN = (47.397742, 8.545594, 488.0)
 # The mock tracks the setpoints' position + velocity + acceleration closely; what the ground
 # truth may lose against the certified separation R.
@@ -62,8 +62,8 @@ def example_data(port: int, n: int = 5) -> dict[str, Any]:
     data["drones"] = data["drones"][:n]
     data["origin"] = dict(zip(("lat", "lon", "alt"), ORIGIN, strict=True))
     # sped up 5x on a shared machine, the ground's own latency counts 5x: the PX4 model then
-    # strays up to ~0.85 m (0.4 m on a quiet machine), so the tests budget e = 0.9 m
-    data["limits"]["tracking_tolerance"] = 0.9
+    # strays up to ~0.95 m (0.3 m on a quiet machine), so the tests budget e = 1.0 m
+    data["limits"]["tracking_tolerance"] = 1.0
     for i, d in enumerate(data["drones"]):
         d["link"] = f"udpin://127.0.0.1:{port + i}"
         d["system_id"] = i + 1

@@ -42,7 +42,7 @@ def test_a_slowed_drone_makes_the_fleet_hold_before_separation_is_lost() -> None
             result = await flight
             rec.close()
             e = service.tracking_tolerance
-            assert e == 0.9  # the tests' budget (test_fly.example_data)
+            assert e == 1.0  # the tests' budget (test_fly.example_data)
             assert result.status == EXIT_ABORTED, result.reason
             assert "d2: tracking error" in result.reason and f"> {e:g} m" in result.reason
             r = mission.limits.safety_distance
@@ -61,10 +61,10 @@ def test_separation_below_r_is_a_safety_violation_exit_6() -> None:
         n = 2
         port = free_port_block(n)
         data = example_data(port, n)
-        # above the mock's 4 m ground grid: d1 leaves where d2 is going
+        # above the mock's 5 m ground grid: d1 leaves where d2 is going
         data["drones"][0].update(start={"position": [0.0, 0.0, -5.0]},
                                  goal={"position": [0.0, -8.0, -5.0]})  # fmt: skip
-        data["drones"][1].update(start={"position": [0.0, 4.0, -5.0]},
+        data["drones"][1].update(start={"position": [0.0, 5.0, -5.0]},
                                  goal={"position": [0.0, 0.0, -5.0]})  # fmt: skip
         mission = parse_mission(data)
         lines: list[str] = []

@@ -197,7 +197,7 @@ def test_geofence_drone_outside_is_not_flown_and_takeoff_point_checked() -> None
         port = free_port_block(n)
         data = example_data(port, n)
         async with MockFleet(n, speed_factor=SPEED, base_port=port, origin=ORIGIN, **FAST) as fleet:
-            # the mock spawns d2 at east 3 m: a fence ending at east 2.5 m leaves it outside
+            # the mock spawns d2 at east 5 m: a fence ending at east 2.5 m leaves it outside
             fenced = {**data, "geofence": {"min": [-12, -12, -8], "max": [12, 2.5, 0]}}
             fenced["drones"] = [
                 {

@@ -100,7 +100,7 @@ def test_report_png_and_summary_agree_with_the_log(
     assert summary.strip() in out.strip()
     assert "R = 2 m" in summary  # the safety distance, from the log's own summary line
     # the budget the plans were certified with, and the measured tracking against it
-    assert re.search(r"tracking budget\s+e = 0.9 m: plans certified 3.8 m apart", summary)
+    assert re.search(r"tracking budget\s+e = 1 m: plans certified 4 m apart", summary)
     assert "within e" in summary
 
     ref = _independent(read_log(flight_dir / "flight.jsonl"))

@@ -22,6 +22,8 @@ from .preflight import MIN_POSITION_TIMEOUT, MONITOR_PERIOD
 __all__ = ["OVERLOAD_TIME", "Monitor"]
 
 OVERLOAD_TIME = 1.0  # wall s of positions read late (a backlog, not one stall) before holding
+LATE_POSITION = 1.0  # sim s after its measurement a position counts as read late
+MIN_LATE_POSITION = 0.5  # wall s: a busy shared machine reads 0.3 s late at times
 
 
 class Monitor:
@@ -42,16 +44,17 @@ class Monitor:
             self._check_separation(a)
 
     def _check_age(self, a: DroneAgent) -> None:
-        """Positions read late for longer than :data:`OVERLOAD_TIME` (a link whose delay grew,
-        or a ground whose loop reads a backlog): the ground sees the fleet in the past, and a
-        silent-link check on arrival times cannot see that. The fleet holds."""
+        """Positions read more than :data:`LATE_POSITION` late for longer than
+        :data:`OVERLOAD_TIME` (a link whose delay grew, or a ground whose loop reads a
+        backlog): the ground sees the fleet in the past, and a silent-link check on arrival
+        times cannot see that. The fleet holds."""
         cfg = self.ctx.config
         measured = a.link.state.position_measured
         if measured is None:
             return
         now = time.monotonic()
         age = now - measured
-        if age <= max(cfg.wall(cfg.position_timeout), MIN_POSITION_TIMEOUT):
+        if age <= max(cfg.wall(LATE_POSITION), MIN_LATE_POSITION):
             a.late_since = None
             return
         if a.late_since is None:
