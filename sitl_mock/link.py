@@ -24,7 +24,7 @@ from typing import Any, Protocol
 from pymavlink.dialects.v20 import common as mavlink
 
 from .faults import Faults
-from .signing import new_signing, signing_timestamp
+from .signing import OK, new_signing, signed_frame, signing_timestamp, verify
 
 __all__ = ["Clock", "LinkStats", "VehicleLink", "UdpLink", "TcpLink", "Handler"]
 
@@ -165,11 +165,9 @@ class VehicleLink:
         return enc
 
     def make_parser(self) -> mavlink.MAVLink:
-        """A robust parser for one ground connection, checking signatures when signing."""
-        p = new_parser()
-        if self.signing is not None:
-            p.signing = self.signing
-        return p
+        """A robust parser for one ground connection.  It has no key: signatures are checked
+        by :meth:`_check_signature` (pymavlink's check would be poisoned by forged frames)."""
+        return new_parser()
 
     def reset_encoder(self) -> None:
         """Restart the outgoing sequence numbers, as after a reboot (which also forgets the
@@ -297,10 +295,25 @@ class VehicleLink:
         valid = False
         accepted = []
         for m in msgs:
+            m = self._check_signature(m)
             valid = valid or self.authentic(m)
             if self._accept(m):
                 accepted.append(m)
         return accepted, valid
+
+    def _check_signature(self, m: Any) -> Any:
+        """The message, marked signed when its signature verifies; a MAVLink_bad_data in its
+        place when it is unsigned or badly signed and not on the accept list."""
+        s = self.signing
+        if s is None or isinstance(m, mavlink.MAVLink_bad_data | mavlink.MAVLink_unknown):
+            return m
+        buf = bytes(m.get_msgbuf())
+        if signed_frame(buf) and verify(s, buf) == OK:
+            m._signed = True  # what get_signed() reports: verified by us, not by pymavlink
+            return m
+        if s.allow_unsigned_callback is not None and s.allow_unsigned_callback(None, m.get_msgId()):
+            return m  # the flavor's accept list, asked for unsigned and badly signed alike
+        return mavlink.MAVLink_bad_data(bytearray(buf), "Invalid signature")
 
     def _deliver(self, msgs: list[Any]) -> None:
         for m in msgs:

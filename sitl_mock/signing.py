@@ -1,7 +1,14 @@
 """MAVLink 2 message signing of the mock vehicles: keys, timestamps, what is accepted unsigned.
 
-The signing itself (SHA-256 signatures, link ids, timestamps, replay checks) is pymavlink's
-``MAVLink.signing``; this module only builds its state.  Key formats are those of the ground
+Outgoing frames are signed by pymavlink (``MAVLink.signing``).  Incoming signatures are checked
+here (:func:`check_signature`, :func:`verify`) as the C MAVLink library the autopilots use does
+it (``mavlink_helpers.h``, ``mavlink_signature_check``): the SHA-256 signature first, then the
+timestamp of the frame's (system id, component id, link id) stream, which must be strictly
+greater than the stream's last one, or for a new stream not more than one minute behind the
+local timestamp.  Only a frame that passes records its stream's timestamp and moves the local
+one forward: a frame signed with another key changes nothing.  (pymavlink's own check records
+the timestamp before comparing the signature, so one forged frame could lock a stream out;
+its parsers are given no key.)  Key formats are those of the ground
 side (MAVProxy, QGroundControl): 32 raw bytes, 64 hex digits, or a passphrase whose SHA-256
 digest is the key.  It imports nothing from ``gcs_bezier``.
 
@@ -22,6 +29,7 @@ from __future__ import annotations
 
 import hashlib
 import time
+from collections.abc import Mapping
 from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink
@@ -33,10 +41,22 @@ __all__ = [
     "read_signing_key_file",
     "signing_timestamp",
     "new_signing",
+    "check_signature",
+    "verify",
 ]
 
 SIGNING_EPOCH = 1420070400  # 2015-01-01 00:00 UTC: the MAVLink signing time base
 KEY_LEN = 32
+NEW_STREAM_WINDOW = 6000 * 1000  # one minute in 10 us units, as in the C library
+_SIG_BLOCK = 13  # link id (1), timestamp (6), signature (6)
+_MIN_SIGNED_LEN = 10 + 2 + _SIG_BLOCK
+
+OK = "ok"
+BAD_SIGNATURE = "bad signature"
+REPLAY = "replayed timestamp"
+OLD_TIMESTAMP = "new stream too old"
+
+Stream = tuple[int, int, int]  # (system id, component id, link id)
 
 UNSIGNED_ACCEPTED: dict[str, frozenset[int]] = {
     "px4": frozenset(
@@ -108,9 +128,10 @@ def read_signing_key_file(path: str | Path) -> bytes:
 def new_signing(
     key: bytes, accepted_unsigned: frozenset[int], link_id: int = 0
 ) -> mavlink.MAVLinkSigning:
-    """Signing state of one vehicle link, shared by its encoder and its parsers (like the one
-    ``mavlink_signing_t`` of a channel in the C library): outgoing frames are signed, and a
-    signed frame received moves the outgoing timestamp forward."""
+    """Signing state of one vehicle link (like the one ``mavlink_signing_t`` of a channel in
+    the C library): its encoder signs with it, :func:`verify` checks incoming frames against
+    it (the parsers get no key), and a good signed frame moves the outgoing timestamp forward.
+    ``allow_unsigned_callback`` is kept for reference: the link applies ``accepted_unsigned``."""
     s = mavlink.MAVLinkSigning()
     s.secret_key = key
     s.link_id = link_id
@@ -118,3 +139,42 @@ def new_signing(
     s.sign_outgoing = True
     s.allow_unsigned_callback = lambda _mav, msg_id: msg_id in accepted_unsigned
     return s
+
+
+def signed_frame(frame: bytes) -> bool:
+    """A MAVLink 2 frame whose header flags a signature block."""
+    return len(frame) > 2 and frame[0] == mavlink.PROTOCOL_MARKER_V2 and bool(frame[2] & 1)
+
+
+def check_signature(
+    key: bytes, frame: bytes, streams: Mapping[Stream, int], local_timestamp: int
+) -> tuple[str, Stream, int]:
+    """Verdict on a signed frame, in the C library's order: the signature (SHA-256 of key,
+    frame up to the link id and timestamp, first 6 bytes), then the stream's timestamp.  Pure:
+    returns (status, stream, timestamp) and leaves recording an :data:`OK` one to the caller."""
+    if len(frame) < _MIN_SIGNED_LEN or not signed_frame(frame):
+        return BAD_SIGNATURE, (0, 0, 0), 0
+    block = frame[-_SIG_BLOCK:]
+    stream = (frame[5], frame[6], block[0])
+    ts = int.from_bytes(block[1:7], "little")
+    if hashlib.sha256(key + frame[:-6]).digest()[:6] != frame[-6:]:
+        return BAD_SIGNATURE, stream, ts
+    last = streams.get(stream)
+    if last is None:
+        if ts + NEW_STREAM_WINDOW < local_timestamp:
+            return OLD_TIMESTAMP, stream, ts
+    elif ts <= last:
+        return REPLAY, stream, ts
+    return OK, stream, ts
+
+
+def verify(signing: mavlink.MAVLinkSigning, frame: bytes) -> str:
+    """Check a signed frame against a link's signing state (key, ``stream_timestamps`` keyed
+    by :data:`Stream`, local ``timestamp``); only an :data:`OK` frame updates that state."""
+    assert signing.secret_key is not None
+    streams = signing.stream_timestamps
+    status, stream, ts = check_signature(signing.secret_key, frame, streams, signing.timestamp)
+    if status == OK:
+        streams[stream] = ts
+        signing.timestamp = max(signing.timestamp, ts)
+    return status

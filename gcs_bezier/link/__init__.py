@@ -1,7 +1,8 @@
 """MAVLink link layer: one asyncio connection per drone (PX4 or ArduPilot).
 
 Modules, one concern each: :mod:`.url` (connection URLs), :mod:`.transport` (UDP / TCP /
-serial), :mod:`.connection` (codec, sender filtering, signing), :mod:`.commands` (COMMAND_ACK
+serial), :mod:`.connection` (codec, sender filtering, signing), :mod:`.signing` (signature checks,
+link ids, persisted timestamps), :mod:`.commands` (COMMAND_ACK
 matching, retries), :mod:`.telemetry` (vehicle state, rates), :mod:`.flavor` (PX4 vs
 ArduPilot modes), :mod:`.drone` (:class:`DroneLink`, what the flight service uses), :mod:`.fence`
 (the geofence over the mission protocol).

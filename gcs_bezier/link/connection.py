@@ -11,10 +11,12 @@ MAV_AUTOPILOT_INVALID) and ignores every other sender from then on.  Messages ad
 another system (``target_system``) are ignored too.  Each reason has its counter in
 :attr:`MavConnection.stats`.
 
-Signing (MAVLink 2, pymavlink's implementation): with a 32-byte ``signing_key`` every outgoing
-frame is signed, with a timestamp that never lags the clock (so that a rebooted vehicle does
-not take it for a replay).  Incoming unsigned frames are dropped unless ``allow_unsigned``;
-badly signed frames (wrong key, replayed timestamp) are always dropped.
+Signing (MAVLink 2): with a 32-byte ``signing_key`` every outgoing frame is signed by pymavlink
+with this connection's own link id and a timestamp that never goes back, not even across runs
+(:mod:`.signing`).  Incoming frames are checked by :mod:`.signing` as the C MAVLink library
+does it, signature before timestamp, so that a forged frame changes no state.  Unsigned frames
+are dropped unless ``allow_unsigned`` (RADIO_STATUS is always taken); badly signed ones (wrong
+key, replayed or too old timestamp) always are.
 """
 
 from __future__ import annotations
@@ -23,13 +25,13 @@ import asyncio
 import hashlib
 import logging
 import os
-import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from . import signing as sig
 from .errors import LinkError, LinkTimeout
 from .transport import Transport, open_transport
 from .url import LinkURL, parse_url
@@ -42,9 +44,7 @@ Message = Any  # a pymavlink MAVLink_message
 Handler = Callable[[Message], None]
 
 _MARKER_V1 = 0xFE
-_MARKER_V2 = 0xFD
 _INITIAL_EXPECTED = mavlink.HEADER_LEN_V1 + 2
-_SIGNING_EPOCH = 1420070400  # 2015-01-01, the MAVLink signing time base (10 us units)
 
 STAT_KEYS = (
     "rx_msgs",
@@ -68,9 +68,7 @@ STAT_KEYS = (
 )
 
 
-def signing_timestamp() -> int:
-    """Now in MAVLink signing units (10 us since 2015-01-01)."""
-    return int((max(time.time(), _SIGNING_EPOCH) - _SIGNING_EPOCH) * 100_000)
+signing_timestamp = sig.signing_timestamp
 
 
 def parse_signing_key(value: bytes | str) -> bytes:
@@ -134,8 +132,9 @@ class MavConnection:
         peer_component: int | None = mavlink.MAV_COMP_ID_AUTOPILOT1,
         lock_on_autopilot: bool = True,
         signing_key: bytes | str | None = None,
-        signing_link_id: int = 0,
+        signing_link_id: int | None = None,
         allow_unsigned: bool = False,
+        signing_state_dir: str | os.PathLike[str] | None = None,
     ) -> None:
         self.url = url if isinstance(url, LinkURL) else parse_url(url)
         for name, v in (("system id", system_id), ("component id", component_id)):
@@ -153,20 +152,45 @@ class MavConnection:
         self._parser = _new_parser()
         self.signing = signing_key is not None
         self.allow_unsigned = allow_unsigned
+        self._checker: sig.SignatureChecker | None = None
+        self._store: sig.TimestampStore | None = None
+        self._own_link_id: int | None = None
         if signing_key is not None:
-            key = parse_signing_key(signing_key)
-            if not 0 <= signing_link_id <= 255:
-                raise LinkError(f"signing link id must be 0..255, got {signing_link_id}")
-            for m in (self._mav, self._parser):
-                m.signing.secret_key = key
-                m.signing.link_id = signing_link_id
-                m.signing.timestamp = signing_timestamp()
-                m.signing.allow_unsigned_callback = self._allow_unsigned
-            self._mav.signing.sign_outgoing = True
+            self._setup_signing(parse_signing_key(signing_key), signing_link_id, signing_state_dir)
         self.transport: Transport = open_transport(self.url)
         self._handlers: list[Handler] = []
         self._waiters: list[tuple[Callable[[Message], bool], asyncio.Future[Message]]] = []
         self.opened = False
+
+    def _setup_signing(
+        self, key: bytes, link_id: int | None, state_dir: str | os.PathLike[str] | None
+    ) -> None:
+        """Sign outgoing frames (pymavlink) and check incoming ones (:mod:`.signing`); the
+        parser keeps no key, so that pymavlink's own check never runs."""
+        if link_id is None:
+            try:
+                link_id = self._own_link_id = sig.allocate_link_id()
+            except ValueError as exc:
+                raise LinkError(str(exc)) from None
+        elif not 0 <= link_id <= 255:
+            raise LinkError(f"signing link id must be 0..255, got {link_id}")
+        self._store = sig.TimestampStore(key, state_dir)
+        s = self._mav.signing
+        s.secret_key = key
+        s.link_id = link_id
+        s.timestamp = self._store.start()
+        s.sign_outgoing = True
+        self._checker = sig.SignatureChecker(key, s.timestamp)
+
+    @property
+    def signing_link_id(self) -> int | None:
+        """The link id this connection signs with (None without signing)."""
+        return self._mav.signing.link_id if self.signing else None
+
+    @property
+    def tx_timestamp(self) -> int:
+        """The timestamp the next signed frame goes out with (0 without signing)."""
+        return self._mav.signing.timestamp if self.signing else 0
 
     # ------------------------------------------------------------------ lifecycle
     async def open(self) -> None:
@@ -177,6 +201,11 @@ class MavConnection:
     async def close(self) -> None:
         """Close the transport; pending waiters get LinkError.  Idempotent."""
         await self.transport.close()
+        if self._store is not None:
+            self._store.save(self._mav.signing.timestamp)
+        if self._own_link_id is not None:
+            sig.release_link_id(self._own_link_id)
+            self._own_link_id = None
         for _, fut in self._waiters:
             if not fut.done():
                 fut.set_exception(LinkError(f"{self.url}: link closed"))
@@ -193,10 +222,12 @@ class MavConnection:
     def send(self, msg: Message) -> bool:
         """Encode (and sign) one message and send it now; False when it could not go out."""
         mav = self._mav
-        if self.signing:
-            s = mav.signing
-            s.timestamp = max(s.timestamp, signing_timestamp())
+        if self._checker is not None:
+            s = mav.signing  # never behind the clock nor behind a timestamp accepted
+            s.timestamp = max(s.timestamp, self._checker.timestamp, signing_timestamp())
         data = msg.pack(mav)
+        if self._store is not None:
+            self._store.save(mav.signing.timestamp, force=False)
         mav.seq = (mav.seq + 1) & 0xFF
         t = self.transport
         ok = t.send(data)
@@ -239,9 +270,6 @@ class MavConnection:
             if entry in self._waiters:
                 self._waiters.remove(entry)
 
-    def _allow_unsigned(self, mav: Any, msg_id: int) -> bool:
-        return self.allow_unsigned
-
     def _on_reset(self) -> None:
         _reset_parser(self._parser)
 
@@ -268,24 +296,14 @@ class MavConnection:
         st = self.stats
         mid = m.get_msgId()
         if mid == mavlink.MAVLINK_MSG_ID_BAD_DATA:
-            reason = str(getattr(m, "reason", ""))
-            if "signature" in reason:
-                buf = bytes(m.data)
-                signed = len(buf) > 2 and buf[0] == _MARKER_V2 and buf[2] & 1
-                st["bad_signature" if signed else "unsigned_dropped"] += 1
-            elif "CRC" in reason:
-                st["bad_crc"] += 1
-            else:
-                st["bad_data"] += 1
+            st["bad_crc" if "CRC" in str(getattr(m, "reason", "")) else "bad_data"] += 1
             return False
         if isinstance(m, mavlink.MAVLink_unknown):
             st["unknown_id"] += 1
             return False
-        buf = m.get_msgbuf()
-        if self.signing and not m.get_signed():
-            if buf and buf[0] == _MARKER_V2 and buf[2] & 1:
-                st["bad_signature"] += 1  # let through by the unsigned callback: not by us
-                return False
+        buf = bytes(m.get_msgbuf())
+        if self._checker is not None and not self._authentic(m, buf):
+            return False
         if buf and buf[0] == _MARKER_V1:
             st["mavlink1"] += 1
         src_sys = m.get_srcSystem()
@@ -314,6 +332,24 @@ class MavConnection:
         if target not in (0, self.system_id) and mid != mavlink.MAVLINK_MSG_ID_PING:
             st["not_for_us"] += 1
             return False
+        return True
+
+    def _authentic(self, m: Message, buf: bytes) -> bool:
+        """Signature check before anything else looks at the frame; counts what it drops."""
+        checker = self._checker
+        assert checker is not None
+        if not sig.is_signed_frame(buf):
+            if self.allow_unsigned or m.get_msgId() in sig.UNSIGNED_ACCEPTED:
+                return True
+            self.stats["unsigned_dropped"] += 1
+            return False
+        checker.timestamp = max(checker.timestamp, self._mav.signing.timestamp)
+        status = checker.check(buf)
+        if status != sig.OK:
+            self.stats["bad_signature"] += 1
+            log.debug("%s: dropped %s (%s)", self.url, m.get_type(), status)
+            return False
+        m._signed = True  # what get_signed() reports: verified here, not by pymavlink
         return True
 
     def _dispatch(self, m: Message) -> None:

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import asyncio
 import math
+import os
 import struct
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -115,7 +116,9 @@ class DroneLink:
     ``ground_system_id`` / ``ground_component_id``: this station's identity (255 / 190
     MAV_COMP_ID_MISSIONPLANNER; 191 MAV_COMP_ID_ONBOARD_COMPUTER on a companion).
     ``signing_key``: 32 bytes, 64 hex digits or a passphrase; outgoing frames are signed and
-    unsigned incoming ones dropped unless ``allow_unsigned``.
+    unsigned incoming ones dropped unless ``allow_unsigned``; ``signing_link_id`` None picks one
+    no other link of this process uses; the outgoing timestamp persists in
+    ``signing_state_dir`` (None: the default, see :mod:`.signing`).
     ``clock_rate``: the vehicle's nominal seconds per local second (1, or a sped-up
     simulator's speed factor), where :class:`~.clock.BootClock` starts; it fits the rate the
     vehicle's clock really runs at (:attr:`vehicle_clock_rate`), which places
@@ -131,7 +134,8 @@ class DroneLink:
         ground_component_id: int = M.MAV_COMP_ID_MISSIONPLANNER,
         signing_key: bytes | str | None = None,
         allow_unsigned: bool = False,
-        signing_link_id: int = 0,
+        signing_link_id: int | None = None,
+        signing_state_dir: str | os.PathLike[str] | None = None,
         heartbeat_interval: float = 1.0,
         auto_rates: bool = True,
         rates: Mapping[int, float] | None = None,
@@ -149,6 +153,7 @@ class DroneLink:
             signing_key=signing_key,
             signing_link_id=signing_link_id,
             allow_unsigned=allow_unsigned,
+            signing_state_dir=signing_state_dir,
         )
         self.url = self.conn.url
         self.state = TelemetryState(clock_rate)
