@@ -2,7 +2,8 @@
 
 Exit status: 0 success (a certified plan, a plan that passes the check), 1 no safe plan (the
 planner found none, or the checker rejects the plan), 2 bad input (a mission or plan file that
-cannot be read, a bad option), 130 interrupted. A plan that is not certified is never written.
+cannot be read, a bad option, an input past the limits of :mod:`gcs_bezier.limits`), 130
+interrupted, 141 the output pipe was closed early. A plan that is not certified is never written.
 """
 
 from __future__ import annotations
@@ -39,6 +40,8 @@ DEMO_TIMEOUT = 120.0
 DEMO_MODEL = "px4"
 
 EXIT_OK, EXIT_NO_PLAN, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+#: the output pipe was closed early (``gcs-bezier check ... | head``): 128 + SIGPIPE
+EXIT_PIPE = 141
 
 
 class UsageError(Exception):
@@ -859,13 +862,30 @@ def main(argv: Sequence[str] | None = None) -> int:
             "fly": cmd_fly,
             "report": cmd_report,
         }
-        return commands[args.command](args)
+        status = commands[args.command](args)
+        sys.stdout.flush()  # a closed output pipe shows up here, not at interpreter exit
+        return status
     except UsageError as exc:
         _err(str(exc))
         return EXIT_USAGE
     except KeyboardInterrupt:
         _err(f"{PROG}: interrupted")
         return EXIT_INTERRUPTED
+    except BrokenPipeError:
+        _silence_stdout()
+        return EXIT_PIPE
+
+
+def _silence_stdout() -> None:
+    """Point stdout at the null device so that the exit-time flush to a closed pipe stays
+    quiet (no "Exception ignored" message)."""
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, OSError, ValueError):  # replaced by a test harness: nothing to do
+        return
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, fd)
+    os.close(devnull)
 
 
 if __name__ == "__main__":

@@ -28,10 +28,13 @@ from pydantic import (
     Field,
     Strict,
     ValidationError,
+    ValidationInfo,
     WithJsonSchema,
     field_validator,
     model_validator,
 )
+
+from . import limits as lim
 
 __all__ = [
     "CONSTRAINT_KINDS",
@@ -117,6 +120,26 @@ Int = Annotated[int, Strict(), BeforeValidator(_from_numpy)]
 Vec = Annotated[tuple[Num, ...], BeforeValidator(_from_numpy)]
 
 
+def _bounded(low: float, high: float, *, gt: bool = False) -> Any:
+    """A strict finite number within ``[low, high]`` (``(low, high]`` with ``gt``)."""
+    bound = Field(gt=low, le=high) if gt else Field(ge=low, le=high)
+    return Annotated[float, Strict(), bound, BeforeValidator(_from_numpy)]
+
+
+def _vector(low: float, high: float, *, gt: bool = False) -> Any:
+    return Annotated[tuple[_bounded(low, high, gt=gt), ...], BeforeValidator(_from_numpy)]
+
+
+#: a coordinate, a length, a speed, an acceleration, a time: within physical ranges
+Coord = _bounded(-lim.MAX_POSITION, lim.MAX_POSITION)
+Length = _bounded(0.0, lim.MAX_POSITION, gt=True)
+Margin = _bounded(0.0, lim.MAX_POSITION)
+Time = _bounded(0.0, lim.MAX_DURATION)
+CoordVec = _vector(-lim.MAX_POSITION, lim.MAX_POSITION)
+StateVec = _vector(-lim.MAX_STATE, lim.MAX_STATE)
+Altitude = _bounded(-1e5, 1e5)
+
+
 def _nonempty_id(value: str) -> str:
     if not value.strip():
         raise ValueError("must be a non-empty string")
@@ -142,7 +165,7 @@ class Origin(_Model):
 
     lat: Num = Field(ge=-90.0, le=90.0)
     lon: Num = Field(ge=-180.0, le=180.0)
-    alt: Num
+    alt: Altitude
 
 
 def parse_constraints(value: str) -> tuple[str, int]:
@@ -185,8 +208,8 @@ class PlannerConfig(_Model):
     ]
     cost_derivative: Int = Field(default=3, ge=1, le=4)
     constraints: Annotated[str, Strict()] = "adaptive"
-    max_iterations: Int = Field(default=30, ge=1)
-    tolerance: Num = Field(default=1e-3, gt=0.0)
+    max_iterations: Int = Field(default=30, ge=1, le=1000)
+    tolerance: Num = Field(default=1e-3, gt=0.0, le=lim.MAX_POSITION)
 
     @field_validator("degree")
     @classmethod
@@ -217,6 +240,10 @@ class PlannerConfig(_Model):
             raise ValueError(f"must be a finite number (got {v})")
         if v <= 0.0:
             raise ValueError(f"{what} (got {v})")
+        if not lim.MIN_DURATION <= v <= lim.MAX_DURATION:
+            raise ValueError(
+                f"must be between {lim.MIN_DURATION:g} and {lim.MAX_DURATION:g} s (got {v:g})"
+            )
         return v
 
     @field_validator("constraints")
@@ -241,12 +268,15 @@ class PlannerConfig(_Model):
         return self.duration == "min"
 
 
-def _positive_vector(v: tuple[float, ...]) -> tuple[float, ...]:
+def _positive_vector(v: tuple[float, ...], high: float) -> tuple[float, ...]:
     if not v:
         raise ValueError("must not be empty")
     bad = [x for x in v if x <= 0.0]
     if bad:
         raise ValueError(f"must be > 0 (got {bad[0]})")
+    big = [x for x in v if x > high]
+    if big:
+        raise ValueError(f"must be <= {high:g} (got {big[0]:g})")
     return v
 
 
@@ -272,13 +302,13 @@ class Limits(_Model):
 
     v_max: Annotated[Vec, BeforeValidator(_scalar_to_tuple)]
     a_max: Annotated[Vec, BeforeValidator(_scalar_to_tuple)]
-    safety_distance: Num = Field(gt=0.0)
-    tracking_tolerance: Num | None = Field(default=None, ge=0.0)
+    safety_distance: Length
+    tracking_tolerance: Margin | None = None
 
     @field_validator("v_max", "a_max")
     @classmethod
-    def _check_positive(cls, v: tuple[float, ...]) -> tuple[float, ...]:
-        return _positive_vector(v)
+    def _check_positive(cls, v: tuple[float, ...], info: ValidationInfo) -> tuple[float, ...]:
+        return _positive_vector(v, lim.MAX_SPEED if info.field_name == "v_max" else lim.MAX_ACCEL)
 
 
 class State(_Model):
@@ -287,9 +317,9 @@ class State(_Model):
     ``velocity`` and ``acceleration`` default to zeros of the length of ``position``.
     """
 
-    position: Vec
-    velocity: Vec = ()
-    acceleration: Vec = ()
+    position: CoordVec
+    velocity: StateVec = ()
+    acceleration: StateVec = ()
 
     @model_validator(mode="after")
     def _fill_zeros(self) -> State:
@@ -322,10 +352,10 @@ class Obstacle(_Model):
 
     id: Id
     type: Literal["sphere", "cylinder"]
-    center: Vec
-    radius: Num = Field(gt=0.0)
-    velocity: Vec = ()
-    appear_at: Num = Field(default=0.0, ge=0.0)
+    center: CoordVec
+    radius: Length
+    velocity: StateVec = ()
+    appear_at: Time = 0.0
 
     @model_validator(mode="after")
     def _check_velocity(self) -> Obstacle:
@@ -365,8 +395,8 @@ class Geofence(_Model):
     is: PX4 Hold, ArduPilot Brake), ``land``, ``rtl`` (flies across the fleet) or ``report``.
     """
 
-    min: Vec
-    max: Vec
+    min: CoordVec
+    max: CoordVec
     on_breach: Literal["hold", "land", "rtl", "report"] = "hold"
     upload: Annotated[bool, Strict()] = True
 
@@ -497,12 +527,12 @@ class Mission(_Model):
     obstacles: list[Obstacle] = Field(default_factory=list)
     geofence: Geofence | None = None
     # How ``gcs-bezier fly`` flies it (planning ignores these).
-    takeoff_altitude: Num = Field(default=2.5, gt=0.0)
+    takeoff_altitude: Length = 2.5
     stream_rate_hz: Num = Field(default=20.0, ge=1.0, le=100.0)
     on_arrival: Literal["hold", "land"] = "hold"
     on_abort: Literal["hold", "land"] = "hold"
     on_link_return: Literal["hold", "resume", "land"] = "hold"
-    max_tracking_error: Num = Field(default=1.5, gt=0.0)
+    max_tracking_error: Length = 1.5
     signing: Signing | None = None
 
     @model_validator(mode="before")
@@ -585,7 +615,9 @@ _ID_LISTS = ("drones", "obstacles")
 
 
 def _show(value: Any, limit: int = 60) -> str:
-    if isinstance(value, dict):
+    if isinstance(value, int) and value.bit_length() > 1000:
+        text = "a huge integer"
+    elif isinstance(value, dict):
         text = "a mapping"
     elif isinstance(value, list | tuple) and len(repr(value)) > limit:
         text = f"a list of {len(value)} items"
@@ -726,6 +758,12 @@ def parse_mission(data: dict[str, Any], source: str = "<mission>") -> Mission:
         raise MissionError(
             [f"top level must be a mapping of mission fields (got {_kind_of(data)})"], source
         )
+    too_big = _size_problem(data)
+    if too_big:
+        raise MissionError([too_big], source)
+    depth = lim.depth_problem(data)
+    if depth:
+        raise MissionError([f"(top level): {depth}"], source)
     try:
         return Mission.model_validate(data)
     except ValidationError as exc:
@@ -733,6 +771,26 @@ def parse_mission(data: dict[str, Any], source: str = "<mission>") -> Mission:
         # Field errors stop the Mission-level checks: report dimension problems anyway.
         lines += [f"{'.'.join(path)}: {msg}" for path, msg in _shape_problems(data)]
         raise MissionError(list(dict.fromkeys(lines)), source) from None
+
+
+def _size_problem(data: dict[str, Any]) -> str:
+    """The memory estimate of :func:`limits.size_problem` on raw data (defaults if unusable)."""
+
+    def count(key: str) -> int:
+        value = data.get(key)
+        return len(value) if isinstance(value, list) else 0
+
+    planner = data.get("planner") if isinstance(data.get("planner"), dict) else {}
+
+    def setting(key: str, default: int, high: int) -> int:
+        value = planner.get(key)
+        return value if type(value) is int and 1 <= value <= high else default
+
+    dims = data.get("dims") if data.get("dims") in (2, 3) else 3
+    degree = setting("degree", 8, MAX_DEGREE)
+    segments = setting("segments", 1, MAX_SEGMENTS)
+    problem = lim.size_problem(count("drones"), count("obstacles"), dims, degree, segments)
+    return f"drones: {problem}" if problem else ""
 
 
 def _kind_of(value: Any) -> str:
@@ -746,7 +804,68 @@ def _kind_of(value: Any) -> str:
 
 
 class _Loader(yaml.SafeLoader):
-    """Safe YAML loader that rejects duplicate keys and reads ``1e-3`` as a number."""
+    """Safe YAML loader that rejects duplicate keys, reads ``1e-3`` as a number and bounds
+    the nesting depth and the size of the document with its aliases expanded."""
+
+    def compose_node(self, parent: Any, index: Any) -> Any:
+        """Compose as PyYAML does, refusing nesting beyond ``MAX_DEPTH`` as it is read."""
+        self._depth = getattr(self, "_depth", 0) + 1
+        try:
+            if self._depth > lim.MAX_DEPTH:
+                mark = self.peek_event().start_mark
+                raise _LimitError(None, None, _TOO_DEEP, mark)
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
+
+    def construct_document(self, node: Any) -> Any:
+        """Check the expanded size and depth of the node graph before building objects."""
+        _check_expansion(node, {}, set())
+        return super().construct_document(node)
+
+
+class _LimitError(yaml.MarkedYAMLError):
+    """A document past one of the limits of :mod:`gcs_bezier.limits`."""
+
+
+_TOO_DEEP = f"nested more than {lim.MAX_DEPTH} levels deep (aliases expanded)"
+
+
+def _check_expansion(node: Any, sizes: dict[int, tuple[int, int]], active: set[int]) -> int:
+    """Nodes under ``node`` with aliases expanded (memoized); a YAML error past the limits.
+
+    ``sizes`` maps a node id to ``(nodes, depth)``; ``active`` holds the nodes being visited
+    (an alias to one of them is a recursive document).
+    """
+    key = id(node)
+    if key in sizes:
+        return sizes[key][0]
+    if key in active:
+        raise _LimitError(
+            None, None, "recursive alias (an alias inside its own anchor)", node.start_mark
+        )
+    children: list[Any] = []
+    if isinstance(node, yaml.SequenceNode):
+        children = list(node.value)
+    elif isinstance(node, yaml.MappingNode):
+        children = [n for pair in node.value for n in pair]
+    active.add(key)
+    count, depth = 1, 1
+    for child in children:
+        count += _check_expansion(child, sizes, active)
+        depth = max(depth, sizes[id(child)][1] + 1)
+        if depth > lim.MAX_DEPTH:
+            raise _LimitError(None, None, _TOO_DEEP, node.start_mark)
+        if count > lim.MAX_NODES:
+            raise _LimitError(
+                None,
+                None,
+                f"more than {lim.MAX_NODES:,} values with aliases expanded (an alias bomb?)",
+                node.start_mark,
+            )
+    active.discard(key)
+    sizes[key] = (count, depth)
+    return count
 
 
 def _construct_mapping(loader: _Loader, node: yaml.MappingNode) -> dict[Any, Any]:
@@ -804,6 +923,8 @@ def _yaml_problem(exc: yaml.YAMLError, text: str) -> str:
     mark = exc.problem_mark or exc.context_mark
     where = f"{at(mark)}: " if mark is not None else ""
     problem = exc.problem or "invalid YAML"
+    if isinstance(exc, _LimitError):
+        return f"{where}{problem}"
     if problem.startswith("found duplicate key"):
         key = problem.removeprefix("found duplicate key ")
         return f"{where}duplicate key {key}: a key may appear only once in a mapping"
@@ -820,20 +941,23 @@ def load_mission(path: str | os.PathLike[str]) -> Mission:
     """Read and validate a YAML mission file; raise :class:`MissionError` on any problem."""
     source = os.fspath(path)
     try:
-        with open(source, encoding="utf-8") as f:
-            text = f.read()
+        text = lim.read_bounded(source).decode("utf-8")
     except FileNotFoundError:
         raise MissionError(["file not found"], source) from None
     except IsADirectoryError:
         raise MissionError(["is a directory, not a mission file"], source) from None
     except UnicodeDecodeError as exc:
         raise MissionError([f"not UTF-8 text ({exc.reason} at byte {exc.start})"], source) from None
+    except lim.FileTooLarge as exc:
+        raise MissionError([str(exc)], source) from None
     except OSError as exc:
         raise MissionError([f"cannot read file: {exc.strerror or exc}"], source) from None
     try:
         data = yaml.load(text, Loader=_Loader)  # _Loader is a SafeLoader
     except yaml.YAMLError as exc:
         raise MissionError([_yaml_problem(exc, text)], source) from None
+    except ValueError as exc:  # an integer longer than Python's int-str limit
+        raise MissionError([lim.int_limit_message(exc)], source) from None
     return parse_mission(data, source)
 
 

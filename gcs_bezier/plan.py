@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from . import bezier
+from . import limits as lim
 
 PLAN_FORMAT_VERSION = 1
 
@@ -141,10 +142,9 @@ class Certified:
             if name not in data:
                 raise PlanFormatError(f"{where}: missing field {name!r}")
             v = data[name]
-            if isinstance(v, bool) or not isinstance(v, int | float):
-                raise PlanFormatError(f"{where}.{name}: expected a number (got {v!r})")
-            if not math.isfinite(v):
-                raise PlanFormatError(f"{where}.{name}: must be a finite number (got {v})")
+            problem = lim.number_problem(v, -math.inf, math.inf)
+            if problem:
+                raise PlanFormatError(f"{where}.{name}: {problem}")
             if v < 0 or (name == "safety_distance" and v == 0):
                 op = "> 0" if name == "safety_distance" else ">= 0"
                 raise PlanFormatError(f"{where}.{name}: must be {op} (got {v})")
@@ -220,33 +220,34 @@ class Plan:
 
         if not isinstance(data, dict):
             raise bad("top level must be a JSON object")
-        if data.get("version") != PLAN_FORMAT_VERSION:
-            raise bad(f"version must be {PLAN_FORMAT_VERSION} (got {data.get('version')!r})")
+        version = data.get("version")
+        if type(version) is not int or version != PLAN_FORMAT_VERSION:
+            raise bad(f"version must be {PLAN_FORMAT_VERSION} (got {_brief(version)})")
         dims = data.get("dims")
-        if dims not in (2, 3):
-            raise bad(f"dims must be 2 or 3 (got {dims!r})")
+        if type(dims) is not int or dims not in (2, 3):
+            raise bad(f"dims must be 2 or 3 (got {_brief(dims)})")
         drones = data.get("drones")
         if not isinstance(drones, list) or not drones:
             raise bad("drones must be a non-empty list")
+        if len(drones) > lim.MAX_PLAN_DRONES:
+            raise bad(f"drones: more than {lim.MAX_PLAN_DRONES} drones")
         trajectories = []
         for i, d in enumerate(drones):
             did = d.get("id", f"#{i}") if isinstance(d, dict) else f"#{i}"
+            if not isinstance(did, str):
+                raise bad(f"drones[{i}].id must be a string (got {_brief(did)})")
             segs = d.get("segments") if isinstance(d, dict) else None
             if not isinstance(segs, list) or not segs:
                 raise bad(f"drones[{did}].segments must be a non-empty list")
+            if len(segs) > lim.MAX_PLAN_SEGMENTS:
+                raise bad(f"drones[{did}]: more than {lim.MAX_PLAN_SEGMENTS} segments")
             segments = []
             for k, s in enumerate(segs):
                 where = f"drones[{did}].segments[{k}]"
                 try:
-                    cp = np.asarray(s["control_points"], dtype=float)
-                    t0, dur = float(s["t0"]), float(s["duration"])
-                except (KeyError, TypeError, ValueError) as exc:
-                    raise bad(f"{where}: needs t0, duration and control_points ({exc})") from None
-                if cp.ndim != 2 or cp.shape[1] != dims or cp.shape[0] < 2:
-                    raise bad(f"{where}.control_points must be a list of {dims}-vectors")
-                if not (np.all(np.isfinite(cp)) and np.isfinite(t0) and dur > 0):
-                    raise bad(f"{where}: values must be finite and duration > 0")
-                segments.append(BezierSegment(t0, dur, cp))
+                    segments.append(_segment(s, int(dims)))
+                except PlanFormatError as exc:
+                    raise bad(f"{where}{exc}") from None
             if any(tr.id == str(did) for tr in trajectories):
                 raise bad(f"drones[{did}]: the id appears twice")
             trajectories.append(Trajectory(str(did), segments))
@@ -271,15 +272,57 @@ class Plan:
     @classmethod
     def load(cls, path: str | os.PathLike) -> Plan:
         try:
-            with open(path, encoding="utf-8") as fh:
-                data = json.load(fh)
+            data = json.loads(lim.read_bounded(path).decode("utf-8"))
         except OSError as exc:
             raise PlanFormatError(f"{path}: cannot read plan ({exc.strerror})") from None
         except UnicodeDecodeError as exc:
             raise PlanFormatError(f"{path}: not a JSON text file ({exc.reason})") from None
         except json.JSONDecodeError as exc:
             raise PlanFormatError(f"{path}: not valid JSON ({exc})") from None
+        except RecursionError:
+            raise PlanFormatError(f"{path}: nested more than {lim.MAX_DEPTH} levels") from None
+        except lim.FileTooLarge as exc:
+            raise PlanFormatError(f"{path}: {exc}") from None
+        except ValueError as exc:  # an integer longer than Python's int-str limit
+            raise PlanFormatError(f"{path}: {lim.int_limit_message(exc)}") from None
+        depth = lim.depth_problem(data)
+        if depth:
+            raise PlanFormatError(f"{path}: {depth}")
         return cls.from_dict(data, source=str(path))
+
+
+def _brief(value: Any) -> str:
+    """A short, safe rendering of a bad value."""
+    if isinstance(value, int) and value.bit_length() > 100:
+        return "a huge integer"
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def _number(value: Any, low: float, high: float, where: str) -> float:
+    """``value`` as a float if it is a JSON number (not a string or boolean) in range."""
+    problem = lim.number_problem(value, low, high)
+    if problem:
+        raise PlanFormatError(f"{where}: {problem}")
+    return float(value)
+
+
+def _segment(s: Any, dims: int) -> BezierSegment:
+    """One segment object, strictly typed and bounded; errors start with the field path."""
+    if not isinstance(s, dict) or not {"t0", "duration", "control_points"} <= set(s):
+        raise PlanFormatError(": needs t0, duration and control_points")
+    t0 = _number(s["t0"], 0.0, lim.MAX_DURATION, ".t0")
+    dur = _number(s["duration"], lim.MIN_SEGMENT_DURATION, lim.MAX_DURATION, ".duration")
+    pts = s["control_points"]
+    n_max = lim.MAX_CONTROL_POINTS
+    shape_ok = isinstance(pts, list) and 2 <= len(pts) <= n_max
+    if not shape_ok or not all(isinstance(p, list) and len(p) == dims for p in pts):
+        raise PlanFormatError(
+            f".control_points must be a list of 2 to {n_max} points of {dims} numbers"
+        )
+    big = lim.MAX_POSITION
+    cp = [[_number(x, -big, big, f".control_points[{i}]") for x in p] for i, p in enumerate(pts)]
+    return BezierSegment(t0, dur, np.asarray(cp, dtype=float))
 
 
 def _jsonable(value: Any) -> Any:
