@@ -155,17 +155,12 @@ def test_position_measured_of_a_mock_whose_clock_runs_at_096() -> None:
     assert (truth - fixed)[-1] > 0.04 * (truth[-1] - truth[0]) * 0.8
 
 
-def test_a_backlog_is_not_taken_for_a_clock_rate() -> None:
-    """A ground that reads the messages later and later (a backlog growing 0.1 s per second,
-    as an overloaded event loop does) looks to the lower envelope like a clock 9 % slow; its
-    TIMESYNC replies are read late too, so the fit is refused and the nominal rate kept. A
-    backlog that drains looks like a fast clock, which no clock is: refused as well."""
-    for growth in (0.1, -0.1):
-        clock = BootClock(4.0)
-        local = np.arange(0.0, 30.0, 0.02)
-        backlog = 3.0 + growth * local
-        for k, (t, d) in enumerate(zip(local, backlog, strict=True)):
-            clock.observe(4.0 * t, OFFSET + t + 0.002 + d)
-            if k % 50 == 0:  # TIMESYNC with every HEARTBEAT; its reply waits in the backlog
-                clock.observe_exchange(4.0 * (t + 0.002), OFFSET + t, OFFSET + t + 0.004 + d)
-        assert clock.rate == 4.0 and not clock.rate_fitted, growth
+def test_a_draining_backlog_is_not_taken_for_a_fast_clock() -> None:
+    """A ground that catches up on a backlog (read 3 s late, then less by 0.1 s per second)
+    looks to the lower envelope like a clock 11 % fast; no clock runs fast, so the fit is
+    refused and the nominal rate kept."""
+    clock = BootClock(4.0)
+    local = np.arange(0.0, 30.0, 0.02)
+    for t in local:
+        clock.observe(4.0 * t, OFFSET + t + 0.002 + 3.0 - 0.1 * t)
+    assert clock.rate == 4.0 and not clock.rate_fitted

@@ -29,7 +29,9 @@ def test_per_boot_origin_altitudes_warned_and_levelled(level: bool) -> None:
             n, speed_factor=SPEED, base_port=port, origin=ORIGIN, origin_alt_error=ERRORS, **FAST
         ) as fleet:
             rec = fleet.record(rate=50)
-            cfg = config(level_ground=level)
+            # this test is about altitudes: the hold on tracking (e = 1 m at 5x on a busy
+            # machine) is not what it checks
+            cfg = config(level_ground=level, max_tracking_error=3.0)
             result = await fly_mission(mission, cfg, say=lines.append)
             rec.close()
             assert result.status == EXIT_OK, result.reason

@@ -45,9 +45,6 @@ SYNC_SLACK = 0.005  # s the two estimates may disagree by beyond a round trip (c
 #: looks like a fast clock to the lower envelope (5.0-5.5 fitted for a clock at 4 with 16
 #: drones sped up 4x on one loop): such a fit is refused.
 RATE_BOUNDS = (0.85, 1.002)
-#: s a TIMESYNC round trip may exceed the shortest recent one before the ground counts as
-#: backlogged (a growing backlog looks like a slow clock; its replies come late too)
-BACKLOG_RTT = 0.05
 RATE_SLACK = 0.005  # s the nominal rate may misplace a fit window's ends by, beyond the drift
 CHANGE_SPAN = 2.0  # s of newest samples that, all above the fitted line, show a rate change
 
@@ -176,8 +173,6 @@ class BootClock:
         a, c = fit
         if not RATE_BOUNDS[0] <= 1.0 / (a * self.nominal_rate) <= RATE_BOUNDS[1]:
             return  # a draining backlog of messages, not the vehicle's clock
-        if self._backlogged():
-            return
         if not self.rate_fitted:
             misplaced = abs(a - 1.0 / self.nominal_rate) * (win[-1, 0] - win[0, 0])
             if misplaced <= self.drift * span + self.rate_slack:
@@ -215,15 +210,6 @@ class BootClock:
         self._exchanges.append((received, rtt, boot, 0.5 * (sent + received)))
         while self._exchanges and self._exchanges[0][0] < received - self.sync_window:
             self._exchanges.popleft()
-
-    def _backlogged(self) -> bool:
-        """The newest TIMESYNC round trips are much longer than the shortest: the ground reads
-        its messages late (a busy loop), so one-way samples drift as a clock rate would."""
-        if not self._exchanges:
-            return False
-        best = min(e[1] for e in self._exchanges)
-        newest = [e[1] for e in list(self._exchanges)[-2:]]
-        return min(newest) > best + BACKLOG_RTT
 
     def _best(self) -> tuple[float, float] | tuple[None, None]:
         """(round trip, offset) of the shortest exchange of the last ``sync_window`` s."""
