@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import gc
 import math
 import signal
 import sys
@@ -237,6 +238,9 @@ async def _run(args: argparse.Namespace, kwargs: dict) -> int:
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, stop.set)
+    # the vehicles fly in real time: a full collection over the imports' objects would stall
+    # the physics (80 ms measured); only what runs from here on is ever walked
+    gc.freeze()
     try:
         await fleet.start()
     except FleetError as e:

@@ -8,6 +8,7 @@ plan the climb and the transition to the mission start states before the mission
 from __future__ import annotations
 
 import asyncio
+import gc
 import math
 from collections.abc import Coroutine
 from pathlib import Path
@@ -93,11 +94,16 @@ def test_five_drones_flown_to_completion(tmp_path: Path) -> None:
         mission: Mission = parse_mission(example_data(port, n))
         async with MockFleet(n, speed_factor=SPEED, base_port=port, origin=ORIGIN, **FAST) as fleet:
             rec = fleet.record(rate=50)
+            frozen: list[int] = []  # objects the collector never walks, at each line printed
             result = await fly_mission(
-                mission, config(log_dir=tmp_path / "log"), say=lambda s: None
+                mission,
+                config(log_dir=tmp_path / "log"),
+                say=lambda s: frozen.append(gc.get_freeze_count()),
             )
             rec.close()
             assert result.status == EXIT_OK, result.reason
+            # the heap from before the flight (imports, this test session) stayed frozen
+            assert min(frozen) > 50_000 and gc.get_freeze_count() == 0
             r = mission.limits.safety_distance
             # ground truth, in the common frame about the mock origin = the mission origin
             assert min_separation(rec.rows, n) >= r - TRACKING_TOLERANCE

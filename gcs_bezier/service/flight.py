@@ -58,6 +58,7 @@ from .config import (
     Stage,
 )
 from .context import FlightContext
+from .heap import frozen_heap
 from .lag import setpoint_lead
 from .log import FlightLog
 from .monitor import Monitor
@@ -181,13 +182,15 @@ class FlightService:
         status, reason = EXIT_OK, ""
         flight_time = None
         try:
-            await self._prepare()
-            if ctx.config.dry_run:
-                ctx.say("dry run: nothing armed")
-            else:
-                t0 = time.monotonic()
-                await self._fly()
-                flight_time = time.monotonic() - t0
+            with frozen_heap():  # the imports' and the caller's objects
+                await self._prepare()
+                if ctx.config.dry_run:
+                    ctx.say("dry run: nothing armed")
+                else:
+                    t0 = time.monotonic()
+                    with frozen_heap():  # and the plans
+                        await self._fly()
+                    flight_time = time.monotonic() - t0
         except FlightError as exc:
             status, reason = exc.status, str(exc)
             ctx.say(f"error: {reason}")
