@@ -5,7 +5,6 @@ vehicle whose clock runs at 0.96 of its sim time, placed by ``position_measured`
 from __future__ import annotations
 
 import asyncio
-import time
 from typing import Any
 
 import numpy as np
@@ -108,30 +107,17 @@ def test_lower_envelope_is_the_line_under_every_point() -> None:
 
 def test_position_measured_of_a_mock_whose_clock_runs_at_096() -> None:
     """A mock vehicle (speed factor 5) whose boot clock runs at 0.96 of its sim time, as a
-    loaded SITL does: each LOCAL_POSITION_NED is placed within 25 ms of the instant the mock
-    made it (its own monotonic time), once the fit has 3 s; a fixed rate would be off by
-    4 % of the time elapsed."""
-    speed, wall = 5.0, 7.0
-    made: dict[int, float] = {}  # time_boot_ms -> local monotonic time the mock made it
+    loaded SITL does: each LOCAL_POSITION_NED is placed within 25 ms of the instant its
+    physics step was due (the mock's schedule, on the local monotonic clock), once the fit has
+    3 s; a fixed rate would be off by 4 % of the time elapsed. Not the instant the mock made
+    the message: a physics step run late to catch up is the state of its due instant."""
+    speed, wall, rate = 5.0, 7.0, 0.96
     placed: list[tuple[int, float, float]] = []  # (time_boot_ms, position_measured, received)
 
-    def record_truth(ap: Any) -> None:
-        telemetry = ap.telemetry
-
-        def wrapped(now: float) -> list[Any]:
-            out = telemetry(now)
-            for m in out:
-                if m.get_type() == "LOCAL_POSITION_NED":
-                    made.setdefault(m.time_boot_ms, time.monotonic())
-            return out
-
-        ap.telemetry = wrapped
-
-    async def main() -> None:
+    async def main() -> MockFleet:
         port = free_port_block(1)
-        fleet = MockFleet(1, base_port=port, speed_factor=speed, clock_rate=0.96, **FAST)
+        fleet = MockFleet(1, base_port=port, speed_factor=speed, clock_rate=rate, **FAST)
         async with fleet:
-            record_truth(fleet.vehicles[0])
             async with DroneLink(f"udpin://127.0.0.1:{port}", clock_rate=speed) as link:
                 st = link.state
 
@@ -142,11 +128,13 @@ def test_position_measured_of_a_mock_whose_clock_runs_at_096() -> None:
                 link.conn.add_handler(on_message)  # after the link's own: its state is updated
                 await asyncio.sleep(wall)
                 assert st.boot_clock.rate_fitted
-                assert st.boot_clock.rate == pytest.approx(0.96 * speed, rel=2e-3)
+                assert st.boot_clock.rate == pytest.approx(rate * speed, rel=2e-3)
+        return fleet
 
-    asyncio.run(asyncio.wait_for(main(), wall + 15.0))
-    rows = np.array([(made[b], m, r, b) for b, m, r in placed if b in made])
-    truth, measured, received, boot = rows.T
+    fleet = asyncio.run(asyncio.wait_for(main(), wall + 15.0))
+    boot, measured, received = np.array(placed).T
+    sim = boot / 1000.0 / rate + fleet.vehicles[0].boot_time  # the vehicle's clock reading
+    truth = fleet.wall_time(sim)
     late = truth > truth[0] + 4.0
     assert late.sum() > 100
     err = measured - truth
