@@ -8,8 +8,10 @@ Who is heard: with ``peer_system`` set, only that system id (and ``peer_componen
 MAV_COMP_ID_AUTOPILOT1, unless None); without it, the connection locks onto the first autopilot
 it hears (a HEARTBEAT from component ``peer_component`` whose ``autopilot`` is not
 MAV_AUTOPILOT_INVALID) and ignores every other sender from then on.  Messages addressed to
-another system (``target_system``) are ignored too.  Each reason has its counter in
-:attr:`MavConnection.stats`.
+another system (``target_system``) are ignored too.  On a listening UDP port the vehicle's
+address is locked as well (:mod:`.peer`): frames with its id from any other address are
+dropped, and two at once raise :attr:`MavConnection.duplicate_peer`.  Each reason has its
+counter in :attr:`MavConnection.stats`.
 
 Signing (MAVLink 2): with a 32-byte ``signing_key`` every outgoing frame is signed by pymavlink
 with this connection's own link id and a timestamp that never goes back, not even across runs
@@ -25,6 +27,7 @@ import asyncio
 import hashlib
 import logging
 import os
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -33,6 +36,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from . import signing as sig
 from .errors import LinkError, LinkTimeout
+from .peer import DuplicatePeer, PeerLock
 from .transport import Transport, open_transport
 from .url import LinkURL, parse_url
 
@@ -61,6 +65,7 @@ STAT_KEYS = (
     "foreign",
     "other_component",
     "not_for_us",
+    "other_address",
     "unlocked",
     "unsigned_dropped",
     "bad_signature",
@@ -135,6 +140,7 @@ class MavConnection:
         signing_link_id: int | None = None,
         allow_unsigned: bool = False,
         signing_state_dir: str | os.PathLike[str] | None = None,
+        peer_timeout: float = 3.0,
     ) -> None:
         self.url = url if isinstance(url, LinkURL) else parse_url(url)
         for name, v in (("system id", system_id), ("component id", component_id)):
@@ -147,6 +153,7 @@ class MavConnection:
         self.peer_system = peer_system
         self.peer_component = peer_component
         self.lock_on_autopilot = lock_on_autopilot
+        self.peer_lock = PeerLock(peer_timeout)
         self.stats: dict[str, int] = dict.fromkeys(STAT_KEYS, 0)
         self._mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self._parser = _new_parser()
@@ -244,6 +251,11 @@ class MavConnection:
         """True when sending can reach the peer (UDP in: after it was heard)."""
         return self.transport.connected
 
+    @property
+    def duplicate_peer(self) -> DuplicatePeer | None:
+        """Two addresses claiming the vehicle's system id at once (:mod:`.peer`), if heard."""
+        return self.peer_lock.duplicate
+
     # ------------------------------------------------------------------ receiving
     def add_handler(self, handler: Handler) -> None:
         """Call ``handler(msg)`` for every accepted message (in the event loop, keep it short)."""
@@ -286,13 +298,14 @@ class MavConnection:
         if self.transport.datagram and parser.buf_len() > 0:
             st["truncated"] += 1  # a datagram holds whole frames
             _reset_parser(parser)
+        now = time.monotonic()
         for m in msgs:
-            if self._accept(m):
+            if self._accept(m, addr, now):
                 st["rx_msgs"] += 1
                 self.transport.heard_from(addr)
                 self._dispatch(m)
 
-    def _accept(self, m: Message) -> bool:
+    def _accept(self, m: Message, addr: Any, now: float) -> bool:
         st = self.stats
         mid = m.get_msgId()
         if mid == mavlink.MAVLINK_MSG_ID_BAD_DATA:
@@ -332,6 +345,14 @@ class MavConnection:
         if target not in (0, self.system_id) and mid != mavlink.MAVLINK_MSG_ID_PING:
             st["not_for_us"] += 1
             return False
+        if self.lock_on_autopilot or self.peer_system is not None:
+            heartbeat = mid == mavlink.MAVLINK_MSG_ID_HEARTBEAT
+            signed = bool(getattr(m, "_signed", False))
+            if not self.peer_lock.admit(
+                addr, now, heartbeat=heartbeat, signed=signed, signing=self.signing
+            ):
+                st["other_address"] += 1
+                return False
         return True
 
     def _authentic(self, m: Message, buf: bytes) -> bool:

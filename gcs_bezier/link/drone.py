@@ -42,6 +42,7 @@ from .commands import ActionResult, CommandResult, CommandSender, command_name
 from .connection import MavConnection, Message
 from .errors import LinkError, LinkTimeout
 from .flavor import SAFETY_ARMED, Flavor, ModeSpec, mode_spec
+from .peer import DuplicatePeer
 from .telemetry import DATA_STREAMS, DEFAULT_RATES, REQUEST_ONCE, TelemetryState
 from .url import LinkURL
 
@@ -154,6 +155,7 @@ class DroneLink:
             signing_link_id=signing_link_id,
             allow_unsigned=allow_unsigned,
             signing_state_dir=signing_state_dir,
+            peer_timeout=link_timeout,
         )
         self.url = self.conn.url
         self.state = TelemetryState(clock_rate)
@@ -247,6 +249,11 @@ class DroneLink:
     def flavor(self) -> Flavor:
         """PX4, ARDUPILOT or GENERIC (before the first HEARTBEAT)."""
         return self.state.flavor
+
+    @property
+    def duplicate_peer(self) -> DuplicatePeer | None:
+        """The vehicle's system id heard from a second address at once (UDP in), if it was."""
+        return self.conn.duplicate_peer
 
     @property
     def alive(self) -> bool:

@@ -17,7 +17,7 @@ from ..plan import min_pair_distance
 from .agent import DroneAgent
 from .config import EXIT_SAFETY, Stage
 from .context import FlightContext
-from .preflight import MIN_POSITION_TIMEOUT, MONITOR_PERIOD
+from .preflight import MIN_POSITION_TIMEOUT, MONITOR_PERIOD, duplicate_id
 
 __all__ = ["OVERLOAD_TIME", "Monitor"]
 
@@ -159,6 +159,9 @@ class Monitor:
         st = a.link.state
         quiet = now - st.position_time if st.position_time is not None else math.inf
         fence = self.ctx.mission.geofence
+        if a.link.duplicate_peer is not None:
+            a.set_stage(Stage.FAILED, f"duplicate system id {a.drone.system_id}")
+            return f"{a.id}: {duplicate_id(a)}"
         if not a.link.alive:
             a.set_stage(Stage.LOST, f"no HEARTBEAT for {st.heartbeat_age():.1f} s")
             return f"{a.id}: link lost"

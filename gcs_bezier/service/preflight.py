@@ -150,11 +150,21 @@ def preflight(ctx: FlightContext) -> None:
         _check_vertical_climb(ctx)
 
 
+def duplicate_id(a: DroneAgent) -> str:
+    """What to say of a drone whose system id is heard from two addresses at once."""
+    return (
+        f"duplicate system id {a.drone.system_id}: {a.link.duplicate_peer} (a second vehicle "
+        "with the same id, or a spoofer; give every vehicle its own MAV_SYS_ID)"
+    )
+
+
 def _drone_problems(a: DroneAgent, cfg: FlightConfig) -> list[str]:
     s = a.link.state
     why = []
     if a.link.flavor not in (Flavor.PX4, Flavor.ARDUPILOT):
         why.append(f"flavor {a.link.flavor.value}: only PX4 and ArduPilot are supported")
+    if a.link.duplicate_peer is not None:
+        why.append(duplicate_id(a))
     if s.armed and not a.airborne:
         why.append("armed on the ground: disarm it, or take it off first")
     if s.prearm_ok is False:
