@@ -418,6 +418,43 @@ def test_ctrl_c_holds_and_a_second_one_exits_at_once(hits: int) -> None:
     run(main())
 
 
+@pytest.mark.parametrize("flavor", ["px4", "ardupilot"])
+def test_ctrl_c_while_arming_disarms_everything_and_exits_130(flavor: str) -> None:
+    """SIGINT the moment the first vehicle has armed, before the service has confirmed the
+    others: no confirmation is waited for, every vehicle is disarmed on the ground (even one
+    whose arm had not been reported yet), exit 130; nothing ever leaves the ground."""
+    from test_fly_faults import ARDUPILOT_SPEED, ardupilot_fleet, ardupilot_mission
+
+    px4 = flavor == "px4"
+
+    async def main() -> None:
+        n = 3
+        port = free_port_block(n, step=1 if px4 else 10)
+        if px4:
+            mission, speed = parse_mission(example_data(port, n)), SPEED
+            fleet_cm = MockFleet(n, speed_factor=SPEED, base_port=port, origin=ORIGIN, **FAST)
+        else:
+            mission, speed = ardupilot_mission(port, n), ARDUPILOT_SPEED
+            fleet_cm = ardupilot_fleet(n, port)
+        async with fleet_cm as fleet:
+            rec = fleet.record(rate=50)
+            flight = asyncio.create_task(
+                fly_mission(mission, config(speed), say=lambda s: None, handle_signals=True)
+            )
+            while not any(v.armed for v in fleet.vehicles):
+                assert not flight.done(), flight.result()
+                await asyncio.sleep(0.002)
+            os.kill(os.getpid(), signal.SIGINT)
+            result = await flight
+            assert result.status == EXIT_INTERRUPTED, result.reason
+            await fleet.sleep(1.0)  # whatever was still on its way has arrived
+            assert not any(v.armed for v in fleet.vehicles)
+            rec.close()
+            assert max(-row.down for row in rec.rows) < 0.1  # never off the ground
+
+    run(main())
+
+
 KEY = "gcs-bezier test fleet key"  # a passphrase: SHA-256 of it on both sides
 
 

@@ -6,6 +6,7 @@ without a command: on the ground it is disarmed, in the air it holds, and the li
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import time
 from collections.abc import Awaitable, Callable
 from typing import Any
@@ -61,10 +62,30 @@ async def confirm_all(
         a.set_stage(stage, detail)
         return None
 
-    errors = [e for e in await asyncio.gather(*(one(a) for a in ctx.agents)) if e]
+    if ctx.aborted:
+        return [ctx.abort_reason]
+    gathered = asyncio.gather(*(one(a) for a in ctx.agents))
+    stop = asyncio.ensure_future(ctx.abort.wait())
+    try:
+        await asyncio.wait({gathered, stop}, return_when=asyncio.FIRST_COMPLETED)
+    finally:
+        stop.cancel()
+    if not gathered.done():  # an abort (Ctrl-C): no drone waits for its confirmation longer
+        gathered.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await gathered
+        return [ctx.abort_reason]
+    errors = [e for e in gathered.result() if e]
     if ctx.aborted:
         errors.append(ctx.abort_reason)
     return errors
+
+
+def _failed(ctx: FlightContext, what: str, errors: list[str]) -> FlightError:
+    """The error of a fleet step: the abort's status when an abort stopped it (130 for the
+    operator's Ctrl-C), else 4."""
+    status = ctx.abort_status if ctx.aborted else EXIT_ABORTED
+    return FlightError(status, f"{what} failed: " + "; ".join(errors))
 
 
 # ------------------------------------------------------------------------------- takeoff
@@ -90,14 +111,14 @@ async def autopilot_takeoff(ctx: FlightContext) -> None:
         errors = await confirm_all(ctx, what, command, stage, detail)
         if errors:
             await (disarm_all(ctx) if stage is not Stage.TAKEOFF else hold_airborne(ctx))
-            raise FlightError(EXIT_ABORTED, f"{what} failed: " + "; ".join(errors))
+            raise _failed(ctx, what, errors)
     results = await asyncio.gather(*(_wait_up(ctx, a) for a in ctx.agents))
     errors = [e for e in results if e]
     if ctx.aborted:
         errors.append(ctx.abort_reason)
     if errors:
         await hold_airborne(ctx)
-        raise FlightError(EXIT_ABORTED, "airborne failed: " + "; ".join(errors))
+        raise _failed(ctx, "airborne", errors)
 
 
 async def _wait_up(ctx: FlightContext, a: DroneAgent) -> str | None:
@@ -148,7 +169,7 @@ async def arm_sequence(ctx: FlightContext) -> None:
         errors = await confirm_all(ctx, what, command, stage)
         if errors:
             await disarm_all(ctx)
-            raise FlightError(EXIT_ABORTED, f"{what} failed: " + "; ".join(errors))
+            raise _failed(ctx, what, errors)
 
 
 async def enter_offboard(ctx: FlightContext) -> None:
@@ -157,16 +178,17 @@ async def enter_offboard(ctx: FlightContext) -> None:
     await stream_start_hold(ctx)
     errors = await confirm_all(ctx, "offboard", _offboard, Stage.OFFBOARD)
     if errors:
-        raise FlightError(EXIT_ABORTED, "offboard failed: " + "; ".join(errors))
+        raise _failed(ctx, "offboard", errors)
 
 
 # ------------------------------------------------------------------------------- hold, land
 
 
 async def disarm_all(ctx: FlightContext) -> None:
-    """On the ground before the clock starts: disarm whatever got armed, then hold mode."""
-    armed = [a for a in ctx.agents if a.link.state.armed]
-    await asyncio.gather(*(a.link.disarm() for a in armed), return_exceptions=True)
+    """On the ground before the clock starts: disarm every drone heard that is not airborne
+    (one whose arm was cut short may not have said yet that it armed), then hold mode."""
+    grounded = [a for a in ctx.agents if a.link.alive and not a.airborne]
+    await asyncio.gather(*(a.link.disarm() for a in grounded), return_exceptions=True)
     await asyncio.gather(
         *(a.link.set_mode("hold") for a in ctx.agents if a.link.alive), return_exceptions=True
     )

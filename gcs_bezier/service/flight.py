@@ -96,6 +96,9 @@ class FlightService:
         self.ctx = FlightContext(mission, cfg, printer, FlightLog(cfg.log_dir))
         self.monitor = Monitor(self.ctx)
         self._stream_task: asyncio.Task[None] | None = None
+        #: the first command to a vehicle is about to go out (or went): from here a Ctrl-C
+        #: holds, lands or disarms the fleet rather than just exiting
+        self.commanding = False
 
     # -- what tests and the status display read ----------------------------------------------
     @property
@@ -297,6 +300,7 @@ class FlightService:
 
     async def _fly(self) -> None:
         ctx = self.ctx
+        self.commanding = True
         monitor = asyncio.create_task(self.monitor.run(), name="monitor")
         try:
             await self._take_off()
@@ -521,9 +525,9 @@ async def _run_service(service: FlightService, handle_signals: bool) -> FlightRe
     def on_signal(name: str) -> None:
         nonlocal hits
         hits += 1
-        if hits == 1 and service.stream is not None:
+        if hits == 1 and service.commanding:
             service.request_abort(f"{name}: the operator stopped the flight", EXIT_INTERRUPTED)
-        elif task is not None:  # nothing armed yet, or the second signal: stop at once
+        elif task is not None:  # nothing commanded yet, or the second signal: stop at once
             service.say(f"{name}: exiting at once")
             task.cancel()
 
