@@ -17,9 +17,12 @@ demo: $(STAMP)
 	$(BIN)/gcs-bezier demo
 
 # pytest exits 5 when it collected no test: treat that as a failure, like any other non-zero.
+# Two pytest workers (one on a single core): the flight tests wait on sim time, so the suite
+# takes about two thirds of the time it takes in one process.
+JOBS ?= $(shell $(PYTHON) -c "import os; print(min(2, os.cpu_count() or 1))")
 test: $(STAMP)
 	$(BIN)/ruff check gcs_bezier sitl_mock tests scripts
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n $(JOBS)
 
 bench: $(STAMP)
 	$(BIN)/python scripts/bench_planner.py

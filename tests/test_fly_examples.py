@@ -2,9 +2,11 @@
 and ArduCopter) with wind and gusts on: exit 0, every drone arrived, the ground truth never
 closer than R, and every drone's true position within the tracking budget e of its plan at
 the instant the mission clock gave (the mock's truth against the service's clock, not the
-service's own measurement). The budget is e = 0.6 m for both flavors, PX4's default (on a
-quiet machine, flown alone: PX4 0.24-0.30 m, ArduCopter 0.16-0.23 m; late in a full suite run
-at twice real time the ground's latency has pushed swap16 to 0.51 m)."""
+service's own measurement), and the service's own hold at e never called. The budget is
+e = 0.6 m for both flavors, PX4's default (on a quiet machine, flown alone: PX4 0.24-0.30 m,
+ArduCopter 0.16-0.23 m). Not flown here: paper_ex1 (its obstacles move, which ``fly`` refuses
+until it replans in flight) and swap50 (50 vehicles and the service in one process need more
+than the one core a test has, at any speed that keeps the suite short)."""
 
 from __future__ import annotations
 
@@ -24,6 +26,8 @@ from sitl_mock import MockFleet, free_port_block, min_separation
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 WIND = {"steady": (1.5, -1.0, 0.0), "gust_sigma": 0.5}  # m/s: a light breeze, gusty
 SPEED = 2.0  # slower than the other flight tests: e is 0.6 m, not their 1.0 m
+#: sim s per wall s for a fleet this large: 16 vehicles and the service share one core
+SPEED_BY_SIZE = {16: 1.0}
 BUDGET = 0.6  # m, the tracking budget e of every flight here
 TRUTH_SLACK = 0.1  # m the true position may add to e: the estimate lags the truth a little
 
@@ -56,14 +60,13 @@ def _true_tracking(service: FlightService, fleet: MockFleet, rows: list[Any]) ->
 
 
 @pytest.mark.parametrize("flavor", ["px4", "ardupilot"])
-# swap16 (16 drones) passes flown alone, but late in a full suite run its ground falls behind
-# (positions read 0.96 s late, the fleet held): not in the suite until that is understood
-@pytest.mark.parametrize("example", ["paper_ex2_five_drones"])
+@pytest.mark.parametrize("example", ["paper_ex2_five_drones", "swap16"])
 def test_example_flown_in_wind_on_the_fitted_model(example: str, flavor: str) -> None:
     px4 = flavor == "px4"
 
     async def main() -> None:
         n = len(yaml.safe_load((EXAMPLES / f"{example}.yaml").read_text())["drones"])
+        speed = SPEED_BY_SIZE.get(n, SPEED)
         port = free_port_block(n, step=1 if px4 else 10)
         mission = _mission(example, flavor, port)
         spawn = {**FAST, "spawn": "grid:5"}
@@ -71,7 +74,7 @@ def test_example_flown_in_wind_on_the_fitted_model(example: str, flavor: str) ->
             n,
             flavor=flavor,
             transport="udp" if px4 else "tcp",
-            speed_factor=SPEED,
+            speed_factor=speed,
             base_port=port,
             origin=ORIGIN,
             wind=WIND,
@@ -79,10 +82,7 @@ def test_example_flown_in_wind_on_the_fitted_model(example: str, flavor: str) ->
         ) as fleet:
             rec = fleet.record(rate=25)
             lines: list[str] = []
-            # the hold at 2e, not e: on swap16 over TCP the service's own measurement has spiked
-            # to 0.5-0.6 m now and then where the truth stayed within 0.3 m (not explained yet);
-            # the truth is held to e below
-            cfg = config(speed_factor=SPEED, max_tracking_error=2 * BUDGET)
+            cfg = config(speed_factor=speed)
             service = FlightService(mission, cfg, say=lines.append)
             result = await service.run()
             rec.close()

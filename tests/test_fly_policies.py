@@ -567,7 +567,9 @@ def test_a_stalled_ground_loop_is_not_a_lost_link(tmp_path: Path) -> None:
             flight = asyncio.create_task(service.run())
             await _when_following(service)
             loop = asyncio.get_running_loop()
-            for at in (0.0, 0.6):
+            # 1.5 s apart: each stall's backlog is read before the next one (two in a row
+            # make the positions read late for over a second, which is an overload)
+            for at in (0.0, 1.5):
                 loop.call_later(at, time.sleep, 0.4)
             result = await flight
             rec.close()
