@@ -266,6 +266,7 @@ class DroneLink:
         out = dict(self.conn.stats)
         out.update(self.commands.stats)
         out["heartbeats"] = self.state.heartbeats
+        out["implausible"] = self.state.implausible
         for k, v in self.state.rates.counts.items():
             out[f"rx_{k}"] = v
         return out

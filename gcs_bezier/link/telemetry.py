@@ -157,6 +157,7 @@ class TelemetryState:
         self.prearm_ok: bool | None = None
         self.statustexts: deque[tuple[float, int, str]] = deque(maxlen=20)
         self.rates = RateMeter()
+        self.implausible = 0  # messages not taken: a value read here not finite, or off Earth
 
     # ------------------------------------------------------------------ derived
     @property
@@ -204,6 +205,9 @@ class TelemetryState:
             self.boot_clock.observe(boot_ms / 1000.0, now)
         handler = _HANDLERS.get(mtype)
         if handler is not None:
+            if not plausible(m):
+                self.implausible += 1
+                return
             handler(self, m, now)
 
     def _heartbeat(self, m: Any, now: float) -> None:
@@ -275,6 +279,34 @@ class TelemetryState:
         if isinstance(text, bytes):
             text = text.decode("ascii", "replace")
         self.statustexts.append((now, m.severity, text.rstrip("\x00")))
+
+
+#: the float fields the handlers read (NaN or an infinity there: the message is not taken;
+#: fields the spec lets be NaN, like HOME_POSITION's approach, are not read)
+_FLOATS = {
+    "LOCAL_POSITION_NED": ("x", "y", "z", "vx", "vy", "vz"),
+    "HOME_POSITION": ("x", "y", "z"),
+    "ATTITUDE": ("roll", "pitch", "yaw"),
+}
+#: (latitude, longitude) fields in degE7 the handlers read
+_LATLON = {
+    "GLOBAL_POSITION_INT": ("lat", "lon"),
+    "GPS_GLOBAL_ORIGIN": ("latitude", "longitude"),
+    "HOME_POSITION": ("latitude", "longitude"),
+}
+
+
+def plausible(m: Any) -> bool:
+    """Every value the state would take from ``m`` is finite, and a latitude / longitude is
+    one on the Earth: a broken or hostile sender must not put NaN into a position."""
+    mtype = m.get_type()
+    if not all(math.isfinite(getattr(m, f)) for f in _FLOATS.get(mtype, ())):
+        return False
+    ll = _LATLON.get(mtype)
+    if ll is not None:
+        lat, lon = getattr(m, ll[0]), getattr(m, ll[1])
+        return abs(lat) <= 900_000_000 and abs(lon) <= 1_800_000_000
+    return True
 
 
 _HANDLERS = {
