@@ -176,9 +176,11 @@ def test_radio_status_alone_is_taken_unsigned() -> None:
                          signing_key=KEY)  # fmt: skip
     heard: list[str] = []
     conn.add_handler(lambda m: heard.append(m.get_type()))
+    vehicle = ("127.0.0.1", 1)
+    conn._on_data(frame(heartbeat(), 1, 1, KEY, now_ts()), vehicle)  # signed: locks the peer
     for m in (radio_status(), heartbeat(), position(1.0)):
-        conn._on_data(frame(m, 1, 68, None), ("127.0.0.1", 1))
-    assert heard == ["RADIO_STATUS"]
+        conn._on_data(frame(m, 1, 68, None), vehicle)
+    assert heard == ["HEARTBEAT", "RADIO_STATUS"]
     assert conn.stats["unsigned_dropped"] == 2
 
 
