@@ -88,7 +88,7 @@ def test_example_flown_in_wind_on_the_fitted_model(example: str, flavor: str) ->
             rec.close()
             e = service.tracking_tolerance
             assert e == BUDGET
-            assert result.status == EXIT_OK, result.reason
+            assert result.status == EXIT_OK, (result.reason, fleet.timing())
             assert all(s.stage == "done" for s in result.drones.values()), result.drones
             r = mission.limits.safety_distance
             assert min_separation(rec.rows, n) >= r  # ground truth, the whole flight
