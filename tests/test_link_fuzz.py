@@ -37,31 +37,51 @@ def _floats(n: int) -> Any:
 
 #: what a vehicle sends, with any field value
 telemetry = st.one_of(
-    st.builds(lambda t, a, b, c, s: M.MAVLink_heartbeat_message(t, a, b, c, s, 3),
-              u8, u8, u8, u32, u8),  # fmt: skip
+    st.builds(
+        lambda t, a, b, c, s: M.MAVLink_heartbeat_message(t, a, b, c, s, 3), u8, u8, u8, u32, u8
+    ),
     st.builds(lambda t, f: M.MAVLink_local_position_ned_message(t, *f), u32, _floats(6)),
-    st.builds(lambda t, la, lo, al, r, v: M.MAVLink_global_position_int_message(
-        t, la, lo, al, r, *v, 0), u32, i32, i32, i32, i32,
-        st.lists(st.integers(-32768, 32767), min_size=3, max_size=3)),  # fmt: skip
-    st.builds(lambda la, lo, al: M.MAVLink_gps_global_origin_message(la, lo, al, 0),
-              i32, i32, i32),  # fmt: skip
-    st.builds(lambda p, f: M.MAVLink_home_position_message(*p, *f, [1, 0, 0, 0], 0, 0, 0, 0),
-              st.lists(i32, min_size=3, max_size=3), _floats(3)),  # fmt: skip
+    st.builds(
+        lambda t, la, lo, al, r, v: M.MAVLink_global_position_int_message(t, la, lo, al, r, *v, 0),
+        u32,
+        i32,
+        i32,
+        i32,
+        i32,
+        st.lists(st.integers(-32768, 32767), min_size=3, max_size=3),
+    ),
+    st.builds(lambda la, lo, al: M.MAVLink_gps_global_origin_message(la, lo, al, 0), i32, i32, i32),
+    st.builds(
+        lambda p, f: M.MAVLink_home_position_message(*p, *f, [1, 0, 0, 0], 0, 0, 0, 0),
+        st.lists(i32, min_size=3, max_size=3),
+        _floats(3),
+    ),
     st.builds(lambda c, r: M.MAVLink_command_ack_message(c, r, 0, 0, 255, 190), u16, u8),
-    st.builds(lambda s, t: M.MAVLink_statustext_message(s, t), u8,
-              st.binary(max_size=50)),  # fmt: skip
+    st.builds(lambda s, t: M.MAVLink_statustext_message(s, t), u8, st.binary(max_size=50)),
     st.builds(lambda v, ls: M.MAVLink_extended_sys_state_message(v, ls), u8, u8),
     st.builds(lambda t, f: M.MAVLink_attitude_message(t, *f), u32, _floats(6)),
-    st.builds(lambda a, b: M.MAVLink_timesync_message(a, b),
-              st.integers(-(2**63), 2**63 - 1), st.integers(-(2**63), 2**63 - 1)),  # fmt: skip
-    st.builds(lambda p, h, r: M.MAVLink_sys_status_message(
-        p, p, h, 0, 12000, -1, r, 0, 0, 0, 0, 0, 0), u32, u32,
-        st.integers(-128, 127)),  # fmt: skip
+    st.builds(
+        lambda a, b: M.MAVLink_timesync_message(a, b),
+        st.integers(-(2**63), 2**63 - 1),
+        st.integers(-(2**63), 2**63 - 1),
+    ),
+    st.builds(
+        lambda p, h, r: M.MAVLink_sys_status_message(p, p, h, 0, 12000, -1, r, 0, 0, 0, 0, 0, 0),
+        u32,
+        u32,
+        st.integers(-128, 127),
+    ),
 )
 
 
-def _pack(msg: Any, sysid: int = 1, compid: int = 1, v1: bool = False,
-          key: bytes | None = None, ts: int = 0) -> bytes:  # fmt: skip
+def _pack(
+    msg: Any,
+    sysid: int = 1,
+    compid: int = 1,
+    v1: bool = False,
+    key: bytes | None = None,
+    ts: int = 0,
+) -> bytes:
     enc = M.MAVLink(None, srcSystem=sysid, srcComponent=compid)
     if key is not None:
         s = enc.signing
@@ -75,9 +95,20 @@ def _pack(msg: Any, sysid: int = 1, compid: int = 1, v1: bool = False,
 @st.composite
 def datagram(draw: st.DrawFn) -> bytes:
     """One datagram a broken or hostile vehicle side might send."""
-    kind = draw(st.sampled_from(
-        ["random", "truncated", "bad_crc", "v1", "other_system", "other_component", "valid",
-         "mix"]))  # fmt: skip
+    kind = draw(
+        st.sampled_from(
+            [
+                "random",
+                "truncated",
+                "bad_crc",
+                "v1",
+                "other_system",
+                "other_component",
+                "valid",
+                "mix",
+            ]
+        )
+    )
     if kind == "random":
         return draw(st.binary(max_size=300))
     msg = draw(telemetry)
@@ -110,8 +141,7 @@ def _state_is_finite(link: DroneLink) -> None:
 async def _fly_junk(datagrams: list[bytes], signing: bool) -> None:
     port = free_port_block(1)
     key = KEY if signing else None
-    link = DroneLink(f"udpin://127.0.0.1:{port}", system_id=1, signing_key=key,
-                     auto_rates=False)  # fmt: skip
+    link = DroneLink(f"udpin://127.0.0.1:{port}", system_id=1, signing_key=key, auto_rates=False)
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as vehicle:
         vehicle.bind(("127.0.0.1", 0))
         ts = signing_timestamp()  # now: a new stream may be at most a minute behind
@@ -124,8 +154,7 @@ async def _fly_junk(datagrams: list[bytes], signing: bool) -> None:
             return data
 
         async with link:
-            hb = M.MAVLink_heartbeat_message(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, 29, 0,
-                                             3, 3)  # fmt: skip
+            hb = M.MAVLink_heartbeat_message(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, 29, 0, 3, 3)
             first = send(hb)
             await link.wait_heartbeat(5.0)
             for i, data in enumerate(datagrams):
@@ -138,9 +167,14 @@ async def _fly_junk(datagrams: list[bytes], signing: bool) -> None:
                     _state_is_finite(link)
             for sysid, compid in ((7, 1), (1, 42)):  # another vehicle, another component
                 vehicle.sendto(_pack(hb, sysid, compid, key=key, ts=ts + 1), ("127.0.0.1", port))
-            vehicle.sendto(_pack(M.MAVLink_local_position_ned_message(
-                0, math.nan, 0.0, -1.0, 0.0, 0.0, 0.0), key=key, ts=ts + 2),
-                ("127.0.0.1", port))  # fmt: skip
+            vehicle.sendto(
+                _pack(
+                    M.MAVLink_local_position_ned_message(0, math.nan, 0.0, -1.0, 0.0, 0.0, 0.0),
+                    key=key,
+                    ts=ts + 2,
+                ),
+                ("127.0.0.1", port),
+            )
             ts += 3
             await asyncio.sleep(0.05)
             _state_is_finite(link)
@@ -158,8 +192,9 @@ async def _fly_junk(datagrams: list[bytes], signing: bool) -> None:
                 assert stats["bad_signature"] > 0, stats
 
 
-SETTINGS = settings(max_examples=4, deadline=None, database=None,
-                    suppress_health_check=list(HealthCheck))  # fmt: skip
+SETTINGS = settings(
+    max_examples=4, deadline=None, database=None, suppress_health_check=list(HealthCheck)
+)
 
 
 @SETTINGS
