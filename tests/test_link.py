@@ -173,13 +173,8 @@ def test_port_in_use_and_refused_connection_are_link_errors() -> None:
     run(main())
 
 
-def test_serial_needs_pyserial() -> None:
-    try:
-        import serial  # type: ignore[import-untyped]  # noqa: F401
-    except ImportError:
-        pass
-    else:
-        pytest.skip("pyserial installed: the missing-module message cannot be shown")
+def test_serial_needs_pyserial(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setitem(sys.modules, "serial", None)  # as if pyserial were not installed
 
     async def main() -> None:
         with pytest.raises(LinkError, match="pyserial"):
@@ -187,6 +182,58 @@ def test_serial_needs_pyserial() -> None:
                 pass
 
     run(main())
+
+
+@pytest.mark.skipif(os.name != "posix", reason="a pseudo-terminal stands in for the radio")
+def test_serial_never_sends_half_a_frame() -> None:
+    """Frames sent faster than the device takes them (a pseudo-terminal nobody reads yet, its
+    buffer full): each frame is on the wire whole or not at all; what was taken all arrives,
+    in order, and parses without one bad byte."""
+    import tty
+
+    master, slave = os.openpty()
+    tty.setraw(master)
+    os.set_blocking(master, False)
+    path = os.ttyname(slave)
+
+    async def main() -> tuple[int, int, bytes]:
+        conn = MavConnection(f"serial://{path}:115200", peer_system=1)
+        await conn.open()
+        taken = 0
+        for i in range(400):  # 400 x 53 bytes, far more than a pty buffers
+            msg = mavlink.MAVLink_set_position_target_local_ned_message(
+                i, 1, 1, 1, 0x0DF8, float(i), 0, 0, 0, 0, 0, 0, 0, 0, 0, 0
+            )
+            taken += conn.send(msg)
+        dropped = conn.transport.tx_errors
+        received = bytearray()
+        quiet = 0
+        while quiet < 20:  # the reader drains the radio; the tail and the backlog follow
+            try:
+                chunk = os.read(master, 65536)
+            except BlockingIOError:
+                chunk = b""
+            received += chunk
+            quiet = 0 if chunk else quiet + 1
+            await asyncio.sleep(0.005)
+        await conn.close()
+        return taken, dropped, bytes(received)
+
+    try:
+        taken, dropped, received = asyncio.run(asyncio.wait_for(main(), 20.0))
+    finally:
+        os.close(master)
+        os.close(slave)
+    assert dropped > 0, "the device never filled up: nothing was tested"
+    parser = mavlink.MAVLink(None)
+    parser.robust_parsing = True
+    msgs = parser.parse_buffer(received) or []
+    bad = [m for m in msgs if m.get_msgId() == mavlink.MAVLINK_MSG_ID_BAD_DATA]
+    good = [m for m in msgs if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"]
+    assert not bad and parser.buf_len() == 0
+    assert len(good) == taken and taken + dropped == 400
+    xs = [m.x for m in good]
+    assert xs == sorted(xs)  # in order; the dropped ones simply missing
 
 
 # ---------------------------------------------------------------------- PX4 flavor

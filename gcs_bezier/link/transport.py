@@ -26,6 +26,7 @@ OnData = Callable[[bytes, Any], None]
 TCP_CONNECT_TIMEOUT = 5.0
 TCP_RECONNECT_DELAY = 1.0
 TCP_MAX_BUFFER = 256 * 1024
+SERIAL_MAX_BACKLOG = 4096  # bytes of whole frames waiting behind a partly written one
 
 
 def _os_error(url: LinkURL, e: OSError, what: str) -> LinkError:
@@ -240,7 +241,14 @@ class TcpClient(Transport):
 
 
 class SerialPort(Transport):
-    """Serial device through pyserial, read from the event loop when the fd is readable."""
+    """Serial device through pyserial, read from the event loop when the fd is readable (POSIX
+    only: Windows' event loops cannot watch a serial handle, so it is refused there).
+
+    A frame goes out whole or not at all: when the device takes only part of it (its buffer
+    is full), the tail is written as soon as the device can take more, and frames sent
+    meanwhile wait whole behind it (up to ``SERIAL_MAX_BACKLOG`` bytes); a frame the device
+    takes nothing of, or one that would pass that bound, is dropped whole and counted, as a
+    radio drops what it cannot send. A half frame on the wire would corrupt the next one."""
 
     datagram = False
 
@@ -248,9 +256,12 @@ class SerialPort(Transport):
         super().__init__(url)
         self._port: Any = None
         self._loop: asyncio.AbstractEventLoop | None = None
+        self._tail = bytearray()  # the unwritten rest of frames the device took in part
 
     async def open(self, on_data: OnData, on_reset: Callable[[], None] | None = None) -> None:
         await super().open(on_data, on_reset)
+        if os.name == "nt":
+            raise LinkError(f"{self.url}: serial links are not supported on Windows")
         try:
             import serial  # type: ignore[import-untyped]
         except ImportError:
@@ -276,23 +287,59 @@ class SerialPort(Transport):
         if self._port is None:
             self.tx_errors += 1
             return False
+        if self._tail:
+            if len(self._tail) + len(data) > SERIAL_MAX_BACKLOG:
+                self.tx_errors += 1
+                return False
+            self._tail += data  # behind the tail, whole
+            return True
         try:
             n = os.write(self._port.fileno(), data)
-        except (BlockingIOError, OSError):
+        except BlockingIOError:
+            n = 0
+        except OSError:
             self.tx_errors += 1
             return False
-        if n < len(data):
-            self.tx_errors += 1  # the device buffer is full: the rest is dropped
+        if n == 0:
+            self.tx_errors += 1  # no room at all: dropped whole
+            return False
         self.tx_bytes += n
-        return n == len(data)
+        if n < len(data):
+            self._tail += data[n:]
+            assert self._loop is not None
+            self._loop.add_writer(self._port.fileno(), self._writable)
+        return True
+
+    def _writable(self) -> None:
+        fd = self._port.fileno()
+        try:
+            n = os.write(fd, self._tail)
+        except BlockingIOError:
+            return
+        except OSError:
+            n = len(self._tail)
+            self.tx_errors += 1
+        else:
+            self.tx_bytes += n
+        del self._tail[:n]
+        if not self._tail:
+            assert self._loop is not None
+            self._loop.remove_writer(fd)
+
+    @property
+    def backlog(self) -> int:
+        """Bytes taken but not yet written to the device."""
+        return len(self._tail)
 
     async def close(self) -> None:
         await super().close()
         if self._port is not None:
             if self._loop is not None:
                 self._loop.remove_reader(self._port.fileno())
+                self._loop.remove_writer(self._port.fileno())
             self._port.close()
             self._port = None
+        self._tail.clear()
 
 
 _KINDS: dict[str, type[Transport]] = {

@@ -9,8 +9,9 @@ Accepted forms (MAVSDK-like):
     send to HOST:PORT from an ephemeral port (a vehicle or a router that listens).
 ``tcp://HOST:PORT`` (``tcpout://`` is the same)
     TCP client (ArduPilot SITL listens on 5760 + 10 i).
-``serial:///dev/ttyUSB0:57600`` (``serial://COM3:57600``)
-    serial device and baud rate (57600 when omitted); needs pyserial.
+``serial:///dev/ttyUSB0:57600``
+    serial device and baud rate (57600 when omitted); needs pyserial; Linux and macOS (not
+    Windows: its event loops cannot watch a serial port).
 """
 
 from __future__ import annotations
