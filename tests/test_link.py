@@ -161,11 +161,16 @@ def test_link_imports_no_planning_and_no_mock() -> None:
 def test_port_in_use_and_refused_connection_are_link_errors() -> None:
     async def main() -> None:
         port = free_port_block(1)
-        async with DroneLink(f"udpin://127.0.0.1:{port}"):
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as other_program:
+            other_program.bind(("127.0.0.1", port))
             with pytest.raises(LinkError, match="in use") as e:
                 async with DroneLink(f"udpin://127.0.0.1:{port}"):
                     pass
             assert "\n" not in str(e.value)
+        async with DroneLink(f"udpin://127.0.0.1:{port}"):  # ours: shared, with system ids
+            with pytest.raises(LinkError, match="each their system_id"):
+                async with DroneLink(f"udpin://127.0.0.1:{port}"):
+                    pass
         with pytest.raises(LinkError, match="refused"):
             async with DroneLink(f"tcp://127.0.0.1:{free_port_block(1)}"):
                 pass

@@ -1,7 +1,9 @@
 """MAVLink link layer: one asyncio connection per drone (PX4 or ArduPilot).
 
 Modules, one concern each: :mod:`.url` (connection URLs), :mod:`.transport` (UDP / TCP /
-serial), :mod:`.connection` (codec, sender filtering, signing), :mod:`.signing` (signature checks,
+serial), :mod:`.hub` (one transport shared by the drones on one URL), :mod:`.connection`
+(sender filtering, signing), :mod:`.peer` (the locked UDP address, duplicate system ids),
+:mod:`.signing` (signature checks,
 link ids, persisted timestamps), :mod:`.commands` (COMMAND_ACK
 matching, retries), :mod:`.telemetry` (vehicle state, rates), :mod:`.flavor` (PX4 vs
 ArduPilot modes), :mod:`.drone` (:class:`DroneLink`, what the flight service uses), :mod:`.fence`
@@ -16,6 +18,7 @@ from .drone import TYPE_MASK_PVA, TYPE_MASK_PVA_YAW, DroneLink
 from .errors import LinkError, LinkTimeout
 from .fence import FenceError, FenceItem, clear_fence, download_fence, upload_fence
 from .flavor import Flavor, ModeSpec, decode_mode, detect_flavor, mode_spec
+from .hub import LinkHub
 from .telemetry import DEFAULT_RATES, TelemetryState
 from .url import LinkURL, parse_url
 
@@ -28,6 +31,7 @@ __all__ = [
     "FenceItem",
     "Flavor",
     "LinkError",
+    "LinkHub",
     "LinkTimeout",
     "LinkURL",
     "MavConnection",

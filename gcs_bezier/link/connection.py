@@ -27,7 +27,6 @@ import asyncio
 import hashlib
 import logging
 import os
-import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -36,8 +35,9 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from . import signing as sig
 from .errors import LinkError, LinkTimeout
+from .hub import LinkHub
 from .peer import DuplicatePeer, PeerLock
-from .transport import Transport, open_transport
+from .transport import Transport
 from .url import LinkURL, parse_url
 
 __all__ = ["MavConnection", "parse_signing_key", "signing_timestamp"]
@@ -48,7 +48,6 @@ Message = Any  # a pymavlink MAVLink_message
 Handler = Callable[[Message], None]
 
 _MARKER_V1 = 0xFE
-_INITIAL_EXPECTED = mavlink.HEADER_LEN_V1 + 2
 
 STAT_KEYS = (
     "rx_msgs",
@@ -112,18 +111,6 @@ def read_signing_key_file(path: str | os.PathLike[str]) -> bytes:
     return parse_signing_key(text)
 
 
-def _new_parser() -> mavlink.MAVLink:
-    p = mavlink.MAVLink(None)
-    p.robust_parsing = True
-    return p
-
-
-def _reset_parser(p: mavlink.MAVLink) -> None:
-    p.buf = bytearray()
-    p.buf_index = 0
-    p.expected_length = _INITIAL_EXPECTED
-
-
 class MavConnection:
     """A MAVLink 2 connection to one peer system over one transport."""
 
@@ -156,7 +143,6 @@ class MavConnection:
         self.peer_lock = PeerLock(peer_timeout)
         self.stats: dict[str, int] = dict.fromkeys(STAT_KEYS, 0)
         self._mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
-        self._parser = _new_parser()
         self.signing = signing_key is not None
         self.allow_unsigned = allow_unsigned
         self._checker: sig.SignatureChecker | None = None
@@ -164,7 +150,7 @@ class MavConnection:
         self._own_link_id: int | None = None
         if signing_key is not None:
             self._setup_signing(parse_signing_key(signing_key), signing_link_id, signing_state_dir)
-        self.transport: Transport = open_transport(self.url)
+        self._hub: LinkHub | None = None
         self._handlers: list[Handler] = []
         self._waiters: list[tuple[Callable[[Message], bool], asyncio.Future[Message]]] = []
         self.opened = False
@@ -200,14 +186,27 @@ class MavConnection:
         return self._mav.signing.timestamp if self.signing else 0
 
     # ------------------------------------------------------------------ lifecycle
+    @property
+    def transport(self) -> Transport:
+        """The transport this connection sends on (shared with the other vehicles of its
+        URL, :mod:`.hub`); LinkError before :meth:`open`."""
+        if self._hub is None:
+            raise LinkError(f"{self.url}: not open")
+        return self._hub.transport
+
     async def open(self) -> None:
-        """Open the transport (LinkError when it cannot be)."""
-        await self.transport.open(self._on_data, self._on_reset)
+        """Open the URL's transport, or join it if another vehicle's connection has (LinkError
+        when it cannot be)."""
+        if self._hub is None:
+            self._hub = await LinkHub.attach(self)
         self.opened = True
 
     async def close(self) -> None:
-        """Close the transport; pending waiters get LinkError.  Idempotent."""
-        await self.transport.close()
+        """Leave the transport (the last one closes it); pending waiters get LinkError.
+        Idempotent."""
+        if self._hub is not None:
+            hub, self._hub = self._hub, None
+            await hub.detach(self)
         if self._store is not None:
             self._store.save(self._mav.signing.timestamp)
         if self._own_link_id is not None:
@@ -236,9 +235,13 @@ class MavConnection:
         if self._store is not None:
             self._store.save(mav.signing.timestamp, force=False)
         mav.seq = (mav.seq + 1) & 0xFF
-        t = self.transport
-        ok = t.send(data)
         st = self.stats
+        hub = self._hub
+        if hub is None:
+            st["tx_errors"] += 1
+            return False
+        t = hub.transport
+        ok = hub.send(data, self.peer_lock.address)
         if ok:
             st["tx_msgs"] += 1
             st["tx_bytes"] += len(data)
@@ -249,7 +252,12 @@ class MavConnection:
     @property
     def connected(self) -> bool:
         """True when sending can reach the peer (UDP in: after it was heard)."""
-        return self.transport.connected
+        if self._hub is None:
+            return False
+        t = self._hub.transport
+        if t.needs_peer:
+            return t.connected and self.peer_lock.address is not None
+        return t.connected
 
     @property
     def duplicate_peer(self) -> DuplicatePeer | None:
@@ -282,38 +290,22 @@ class MavConnection:
             if entry in self._waiters:
                 self._waiters.remove(entry)
 
-    def _on_reset(self) -> None:
-        _reset_parser(self._parser)
+    def on_frame(self, m: Message, addr: Any, now: float) -> None:
+        """One decoded frame from this connection's link (its hub routed it here)."""
+        if self._accept(m, addr, now):
+            self.stats["rx_msgs"] += 1
+            self._dispatch(m)
 
     def _on_data(self, data: bytes, addr: Any) -> None:
-        st = self.stats
-        st["rx_bytes"] += len(data)
-        parser = self._parser
-        try:
-            msgs = parser.parse_buffer(data) or []
-        except Exception:  # pymavlink raised despite robust parsing: drop what it holds
-            st["bad_data"] += 1
-            _reset_parser(parser)
-            msgs = []
-        if self.transport.datagram and parser.buf_len() > 0:
-            st["truncated"] += 1  # a datagram holds whole frames
-            _reset_parser(parser)
-        now = time.monotonic()
-        for m in msgs:
-            if self._accept(m, addr, now):
-                st["rx_msgs"] += 1
-                self.transport.heard_from(addr)
-                self._dispatch(m)
+        """Bytes as the transport delivers them (tests feed frames this way)."""
+        if self._hub is None:
+            self._hub = LinkHub(self.url)
+            self._hub.conns.append(self)
+        self._hub._on_data(data, addr)
 
     def _accept(self, m: Message, addr: Any, now: float) -> bool:
         st = self.stats
         mid = m.get_msgId()
-        if mid == mavlink.MAVLINK_MSG_ID_BAD_DATA:
-            st["bad_crc" if "CRC" in str(getattr(m, "reason", "")) else "bad_data"] += 1
-            return False
-        if isinstance(m, mavlink.MAVLink_unknown):
-            st["unknown_id"] += 1
-            return False
         buf = bytes(m.get_msgbuf())
         if self._checker is not None and not self._authentic(m, buf):
             return False

@@ -41,9 +41,11 @@ def _os_error(url: LinkURL, e: OSError, what: str) -> LinkError:
 
 
 class Transport:
-    """Base class; ``datagram`` tells whether one read holds whole frames."""
+    """Base class; ``datagram`` tells whether one read holds whole frames, ``needs_peer``
+    whether a send needs the address to send to (a listening UDP port)."""
 
     datagram = True
+    needs_peer = False
 
     def __init__(self, url: LinkURL) -> None:
         self.url = url
@@ -60,12 +62,10 @@ class Transport:
         if on_reset is not None:
             self.on_reset = on_reset
 
-    def send(self, data: bytes) -> bool:
-        """Send now without blocking; False (and counted) when it could not go out."""
+    def send(self, data: bytes, addr: Any = None) -> bool:
+        """Send now without blocking (to ``addr`` where :attr:`needs_peer`); False (and
+        counted) when it could not go out."""
         raise NotImplementedError
-
-    def heard_from(self, addr: Any) -> None:
-        """The connection accepted a message from ``addr`` (UDP in answers there)."""
 
     @property
     def connected(self) -> bool:
@@ -94,19 +94,20 @@ class _UdpBase(Transport):
         self._transport: asyncio.DatagramTransport | None = None
         self.peer: Any = None
 
-    def send(self, data: bytes) -> bool:
+    def send(self, data: bytes, addr: Any = None) -> bool:
         t = self._transport
         if t is None or t.is_closing():
             self.tx_errors += 1
             return False
-        if self.peer is None:
+        dest = addr if self.needs_peer else self.peer
+        if dest is None:
             self.tx_no_peer += 1
             return False
         try:
             if isinstance(self, UdpOut):
                 t.sendto(data)
             else:
-                t.sendto(data, self.peer)
+                t.sendto(data, dest)
         except OSError:
             self.tx_errors += 1
             return False
@@ -125,7 +126,10 @@ class _UdpBase(Transport):
 
 
 class UdpIn(_UdpBase):
-    """Listen on HOST:PORT; answer to the address the vehicle was last heard from."""
+    """Listen on HOST:PORT; each send goes to the address given (the vehicle's locked one:
+    several vehicles may send to one port from several addresses)."""
+
+    needs_peer = True
 
     async def open(self, on_data: OnData, on_reset: Callable[[], None] | None = None) -> None:
         await super().open(on_data, on_reset)
@@ -137,8 +141,9 @@ class UdpIn(_UdpBase):
         except OSError as e:
             raise _os_error(self.url, e, "listen") from None
 
-    def heard_from(self, addr: Any) -> None:
-        self.peer = addr
+    @property
+    def connected(self) -> bool:
+        return not self.closed and self._transport is not None
 
 
 class UdpOut(_UdpBase):
@@ -214,7 +219,7 @@ class TcpClient(Transport):
         finally:
             self._reconnect = None
 
-    def send(self, data: bytes) -> bool:
+    def send(self, data: bytes, addr: Any = None) -> bool:
         t = self._transport
         if t is None or t.is_closing() or t.get_write_buffer_size() > TCP_MAX_BUFFER:
             self.tx_errors += 1
@@ -283,7 +288,7 @@ class SerialPort(Transport):
         if data:
             self.on_data(data, None)
 
-    def send(self, data: bytes) -> bool:
+    def send(self, data: bytes, addr: Any = None) -> bool:
         if self._port is None:
             self.tx_errors += 1
             return False
