@@ -576,6 +576,37 @@ class Mission(_Model):
             raise _Problems(problems)
         return self
 
+    @model_validator(mode="after")
+    def _check_shared_links(self) -> Mission:
+        """Drones that share a link (one radio, one router) each need a distinct system id:
+        it is how their frames are told apart."""
+        by_link: dict[str, list[Drone]] = {}
+        for d in self.drones:
+            if d.link is not None:
+                by_link.setdefault(d.link.strip(), []).append(d)
+        problems: list[tuple[tuple[Any, ...], str]] = []
+        for link, drones in by_link.items():
+            if len(drones) < 2:
+                continue
+            names = ", ".join(d.id for d in drones)
+            if any(d.system_id is None for d in drones):
+                where = (f"drones[{drones[0].id}]", "system_id")
+                problems.append((where, f"{names} share the link {link}: each needs its system_id"))
+                continue
+            ids: dict[int, str] = {}
+            for d in drones:
+                assert d.system_id is not None
+                if d.system_id in ids:
+                    why = (
+                        f"system id {d.system_id} of {ids[d.system_id]} and {d.id}, which "
+                        f"share the link {link}"
+                    )
+                    problems.append(((f"drones[{d.id}]", "system_id"), why))
+                ids[d.system_id] = d.id
+        if problems:
+            raise _Problems(problems)
+        return self
+
     def drone(self, id: str) -> Drone:
         """The drone with this id; ``KeyError`` if there is none."""
         for d in self.drones:

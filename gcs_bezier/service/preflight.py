@@ -12,7 +12,8 @@ from collections.abc import Callable
 import numpy as np
 
 from ..frames import FleetFrame, FrameError
-from ..link import DroneLink, Flavor, LinkError, LinkTimeout
+from ..link import DroneLink, Flavor, LinkError, LinkTimeout, LinkURL
+from ..link.airtime import radio_warning
 from ..mission import Mission
 from .agent import DroneAgent
 from .config import EXIT_NOT_READY, EXIT_USAGE, FlightConfig, FlightError, Stage
@@ -148,6 +149,21 @@ def preflight(ctx: FlightContext) -> None:
     ctx.flavor = flavors.pop()
     if ctx.autopilot_takeoff and not ctx.airborne_start:
         _check_vertical_climb(ctx)
+    _warn_shared_radios(ctx)
+
+
+def _warn_shared_radios(ctx: FlightContext) -> None:
+    """A link (a serial radio) that the drones on it would fill beyond 80 %: said, not
+    refused (the rates asked for may be more than the mission needs)."""
+    counts: dict[LinkURL, int] = {}
+    for a in ctx.agents:
+        counts[a.link.url] = counts.get(a.link.url, 0) + 1
+    signed = ctx.config.signing_key is not None
+    for url, n in counts.items():
+        why = radio_warning(url, n, ctx.config.rate_hz, signed)
+        if why:
+            ctx.say(f"warning: {why}")
+            ctx.log.write("warning", None, text=why)
 
 
 def duplicate_id(a: DroneAgent) -> str:
