@@ -118,6 +118,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--record-rate", type=_positive_float, metavar="HZ", help="truth rate (default: physics)"
     )
     p.add_argument("--tcp", action="store_true", help="ArduPilot-SITL-like TCP servers")
+    p.add_argument(
+        "--shared-link",
+        action="store_true",
+        help="every vehicle behind one UDP port / one TCP server, as behind one radio or "
+        "router (give each drone its system_id)",
+    )
     p.add_argument("--host", default="127.0.0.1", help="address to use (default loopback)")
     p.add_argument(
         "--base-port",
@@ -182,6 +188,7 @@ def _describe(fleet: MockFleet) -> list[str]:
         f"{o[0]:.6f},{o[1]:.6f},{o[2]:.1f}, speed factor {fleet.speed_factor:g}, "
         f"physics {fleet.physics_rate:g} Hz"
         + (", MAVLink 2 signing on" if fleet.signing_key is not None else "")
+        + (", all behind one shared link" if fleet.shared_link else "")
     ]
     for i in range(fleet.n):
         n, e = fleet.spawn[i]
@@ -218,6 +225,7 @@ def _fleet_kwargs(args: argparse.Namespace) -> dict:
         record=args.record,
         record_rate=args.record_rate,
         transport="tcp" if args.tcp else "udp",
+        shared_link=args.shared_link,
         host=args.host,
         base_port=args.base_port,
         seed=args.seed,

@@ -23,6 +23,7 @@ import yaml
 
 from .faults import Faults, load_faults
 from .link import TcpLink, UdpLink, VehicleLink
+from .shared import SharedTcp, SharedUdp
 from .signing import UNSIGNED_ACCEPTED, SigningError, parse_signing_key
 from .truth import TruthRecorder, TruthRow
 
@@ -109,8 +110,10 @@ class MockFleet:
     Vehicle i has system id i + 1, component 1.  UDP (PX4 SITL): it sends to
     ``host:base_port + i`` (base 14540) until a ground station talks, then to the address
     of the first valid MAVLink frame (moved only by a valid frame from another address).
-    TCP (ArduPilot SITL): it listens on ``host:base_port + 10 * i`` (base 5760).  Times are
-    sim seconds (``wall * speed_factor``).
+    TCP (ArduPilot SITL): it listens on ``host:base_port + 10 * i`` (base 5760).  With
+    ``shared_link`` every vehicle is behind one endpoint instead, as behind one radio or one
+    router (:mod:`sitl_mock.shared`): UDP, all send from one socket to ``base_port``; TCP, one
+    server on ``base_port`` carries them all.  Times are sim seconds (``wall * speed_factor``).
 
     ``model`` picks the vehicle model ("ideal", "px4", "ardupilot"; None: the flavor's fitted
     model), ``clock_rate`` the vehicle boot-clock seconds per sim second (a slow SITL: 0.95),
@@ -148,6 +151,7 @@ class MockFleet:
         wind: Any = None,
         noise: Any = None,
         origin_alt_error: float | Sequence[float] = 0.0,
+        shared_link: bool = False,
     ) -> None:
         if not isinstance(n, int) or n < 1:
             raise FleetError(f"need at least one vehicle, got {n!r}")
@@ -185,8 +189,17 @@ class MockFleet:
             1 <= local_base_port and local_base_port + n - 1 <= 65535
         ):
             raise FleetError(f"local ports from {local_base_port} out of range")
+        if shared_link:
+            step = 0  # one port for every vehicle: one radio, one router
         self.base_port = base_port
         self.port_step = step
+        self.shared_link = shared_link
+        local = local_base_port or 0
+        self._shared: SharedUdp | SharedTcp | None = None
+        if shared_link:
+            self._shared = (
+                SharedUdp(host, local) if transport == "udp" else SharedTcp(host, base_port)
+            )
         self.local_base_port = local_base_port
         self.seed = int(seed)
         self.physics_rate = float(physics_rate)
@@ -322,6 +335,7 @@ class MockFleet:
 
         if self.transport == "udp":
             local = 0 if self.local_base_port is None else self.local_base_port + i
+            shared_udp = self._shared if isinstance(self._shared, SharedUdp) else None
             return UdpLink(
                 sysid,
                 compid,
@@ -329,8 +343,9 @@ class MockFleet:
                 self,
                 self._faults[i],
                 host=self.host,
-                remote_port=self.base_port + i,
+                remote_port=self.base_port + self.port_step * i,
                 local_port=local,
+                shared=shared_udp,
                 **signing,
             )
         return TcpLink(
@@ -340,7 +355,8 @@ class MockFleet:
             self,
             self._faults[i],
             host=self.host,
-            port=self.base_port + TCP_PORT_STEP * i,
+            port=self.base_port + self.port_step * i,
+            shared=self._shared if isinstance(self._shared, SharedTcp) else None,
             **signing,
         )
 

@@ -24,6 +24,7 @@ from typing import Any, Protocol
 from pymavlink.dialects.v20 import common as mavlink
 
 from .faults import Faults
+from .shared import SharedTcp, SharedUdp
 from .signing import OK, new_signing, signed_frame, signing_timestamp, verify
 
 __all__ = ["Clock", "LinkStats", "VehicleLink", "UdpLink", "TcpLink", "Handler"]
@@ -422,8 +423,10 @@ class UdpLink(VehicleLink):
         local_port: int = 0,
         signing_key: bytes | None = None,
         accepted_unsigned: frozenset[int] = frozenset(),
+        shared: SharedUdp | None = None,
     ) -> None:
         super().__init__(sysid, compid, handler, clock, faults, signing_key, accepted_unsigned)
+        self.shared = shared
         self.host = host
         self.remote_port = remote_port
         self.local_port = local_port
@@ -436,17 +439,21 @@ class UdpLink(VehicleLink):
     async def start(self) -> None:
         await super().start()
         assert self._loop is not None
-        transport, _ = await self._loop.create_datagram_endpoint(
-            lambda: _UdpProtocol(self), local_addr=(self.host, self.local_port)
-        )
-        self._transport = transport
-        self.local_port = transport.get_extra_info("sockname")[1]
+        if self.shared is not None:
+            self._transport = await self.shared.join(self)
+        else:
+            self._transport, _ = await self._loop.create_datagram_endpoint(
+                lambda: _UdpProtocol(self), local_addr=(self.host, self.local_port)
+            )
+        self.local_port = self._transport.get_extra_info("sockname")[1]
 
     async def close(self) -> None:
         await super().close()
-        if self._transport is not None:
+        if self.shared is not None:
+            await self.shared.leave(self)
+        elif self._transport is not None:
             self._transport.close()
-            self._transport = None
+        self._transport = None
 
     @property
     def url(self) -> str:
@@ -503,21 +510,30 @@ class TcpLink(VehicleLink):
         port: int = 5760,
         signing_key: bytes | None = None,
         accepted_unsigned: frozenset[int] = frozenset(),
+        shared: SharedTcp | None = None,
     ) -> None:
         super().__init__(sysid, compid, handler, clock, faults, signing_key, accepted_unsigned)
+        self.shared = shared
         self.host = host
         self.port = port
         self._server: asyncio.base_events.Server | None = None
-        self._writers: list[asyncio.StreamWriter] = []
+        self._writers: list[asyncio.StreamWriter] = shared.writers if shared else []
         self._tasks: set[asyncio.Task[None]] = set()
 
     async def start(self) -> None:
         await super().start()
+        if self.shared is not None:
+            await self.shared.join(self)
+            self.port = self.shared.port
+            return
         self._server = await asyncio.start_server(self._client, self.host, self.port)
         self.port = self._server.sockets[0].getsockname()[1]
 
     async def close(self) -> None:
         await super().close()
+        if self.shared is not None:
+            await self.shared.leave(self)
+            return
         if self._server is not None:
             self._server.close()
         for w in self._writers:
