@@ -588,3 +588,32 @@ def test_a_stalled_ground_loop_is_not_a_lost_link(tmp_path: Path) -> None:
                 assert track.max_tracking_error == pytest.approx(live, abs=0.05), track.id
 
     run(main())
+
+
+def test_ctrl_c_while_connecting_exits_130_at_once(tmp_path: Path) -> None:
+    """SIGINT to ``gcs-bezier fly`` while it waits for vehicles that are not there: exit 130 at
+    once, one line, no traceback (nothing was commanded, so nothing to hold or disarm)."""
+    import subprocess
+    import sys
+    import time
+
+    from test_fly import write_mission
+
+    port = free_port_block(2)
+    path = write_mission(tmp_path, example_data(port, 2))
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "gcs_bezier", "fly", str(path), "--connect-timeout", "60"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    try:
+        time.sleep(3.0)  # imports, parsing, the links opened: waiting for a HEARTBEAT
+        assert proc.poll() is None, proc.communicate()[0]
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == EXIT_INTERRUPTED, out
+    assert "Traceback" not in out
