@@ -1,0 +1,147 @@
+"""Replanning from a switch instant: the receding horizon of the paper (Section 5, example 1:
+obstacles detected at t = 5.6 s and 6.8 s while the drones fly, the fleet replans from where it
+is and joins its old trajectory smoothly).
+
+:func:`replan` keeps each drone's plan up to ``t_switch`` (the segment that holds it split
+there by de Casteljau, eq. 12) and plans the rest anew from the state at ``t_switch``: the
+plan's own position, velocity and acceleration there (so the joined trajectory is C2), or a
+measured state given for a drone that is off its plan. The new piece is planned and certified
+by the exact checker against the world as known at ``t_switch`` (:func:`world_at`): the
+obstacles that have appeared by then, the moving ones where they are then, and with the same
+arrival time as before. Pure: no I/O, no asyncio.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import bezier
+from ..mission import Mission, mission_to_dict, parse_mission
+from ..plan import BezierSegment, Plan, Trajectory
+from .fleet import PlanResult, plan_mission
+
+__all__ = ["ReplanResult", "State", "join", "replan", "since", "until", "world_at"]
+
+State = tuple[np.ndarray, np.ndarray, np.ndarray]  # position, velocity, acceleration
+MIN_REMAINING = 0.5  # s: a replan needs some time left before the arrival
+
+
+def world_at(mission: Mission, t: float, *, keep_unknown: bool = False) -> Mission:
+    """The mission as seen at mission time ``t``, with times counted from ``t``: the obstacles
+    known by then (``appear_at <= t``; all of them with ``keep_unknown``), each moving one's
+    centre where it is at ``t`` (``center + velocity t``)."""
+    data = mission_to_dict(mission)
+    kept = []
+    for o in data.get("obstacles", []):
+        if not keep_unknown and float(o.get("appear_at", 0.0)) > t + 1e-12:
+            continue
+        v = o.get("velocity") or []
+        if v:
+            o["center"] = [float(c) + float(dv) * t for c, dv in zip(o["center"], v, strict=True)]
+        o["appear_at"] = max(0.0, float(o.get("appear_at", 0.0)) - t)
+        kept.append(o)
+    data["obstacles"] = kept
+    return parse_mission(data, f"<{mission.name} at t = {t:g} s>")
+
+
+def _cut(tr: Trajectory, t: float) -> list[BezierSegment]:
+    """The segments of ``tr`` over ``[t_start, t]``, the last one split at ``t`` (eq. 12)."""
+    out = []
+    for s in tr.segments:
+        if s.t1 <= t:
+            out.append(s)
+        elif s.t0 < t:
+            left, _ = bezier.subdivide(s.control_points, (t - s.t0) / s.duration)
+            out.append(BezierSegment(s.t0, t - s.t0, left))
+    return out
+
+
+def until(plan: Plan, t: float) -> Plan:
+    """``plan`` up to mission time ``t`` (every trajectory cut there)."""
+    trajs = [Trajectory(tr.id, _cut(tr, t)) for tr in plan.trajectories]
+    return Plan(plan.mission, plan.frame, plan.dims, trajs, dict(plan.stats), plan.certified)
+
+
+def since(plan: Plan, t: float) -> Plan:
+    """``plan`` from mission time ``t`` on, with ``t`` as its ``t = 0`` (every trajectory cut
+    there, eq. 12): what is left of it, to check against the world at ``t``."""
+    trajs = []
+    for tr in plan.trajectories:
+        segs = []
+        for s in tr.segments:
+            if s.t1 <= t:
+                continue
+            cp, t0 = s.control_points, s.t0
+            if t0 < t:
+                _, cp = bezier.subdivide(cp, (t - t0) / s.duration)
+                t0 = t
+            segs.append(BezierSegment(t0 - t, s.t1 - t0, cp))
+        trajs.append(Trajectory(tr.id, segs))
+    return Plan(plan.mission, plan.frame, plan.dims, trajs, dict(plan.stats), plan.certified)
+
+
+def join(head: Plan, tail: Plan, t: float) -> Plan:
+    """``head`` up to ``t``, then ``tail`` (planned from its own ``t = 0``) from ``t`` on."""
+    trajs = []
+    for tr in head.trajectories:
+        after = tail.trajectory(tr.id).segments
+        moved = [BezierSegment(s.t0 + t, s.duration, s.control_points) for s in after]
+        trajs.append(Trajectory(tr.id, _cut(tr, t) + moved))
+    return Plan(head.mission, head.frame, head.dims, trajs, dict(tail.stats), tail.certified)
+
+
+def state_at(tr: Trajectory, t: float) -> State:
+    """Position, velocity and acceleration of ``tr`` at ``t``."""
+    return tr.position(t), tr.velocity(t), tr.acceleration(t)
+
+
+@dataclass
+class ReplanResult:
+    """``plan``: the joined plan (None without a certified piece); ``piece``: the planner's
+    result for the part from ``t_switch`` (its plan from ``t = 0``); ``world``: the mission
+    it was planned and certified against."""
+
+    plan: Plan | None
+    piece: PlanResult
+    world: Mission
+    t_switch: float
+
+
+def replan(
+    mission: Mission,
+    plan: Plan,
+    t_switch: float,
+    states: Mapping[str, State] | None = None,
+    *,
+    constraints: str | None = None,
+    solver: str = "auto",
+    tracking_tolerance: float | None = None,
+) -> ReplanResult:
+    """Plan every drone anew from ``t_switch`` (module docstring). ``states``: measured
+    states (fleet frame) for the drones that are off their plans; the others join their own
+    plan in position, velocity and acceleration."""
+    remaining = plan.t_end - t_switch
+    if not (0.0 <= t_switch and remaining >= MIN_REMAINING):
+        raise ValueError(
+            f"t_switch {t_switch:g} s leaves {remaining:.3g} s of a {plan.t_end:g} s plan: "
+            f"a replan needs at least {MIN_REMAINING:g} s"
+        )
+    world = world_at(mission, t_switch)
+    data = mission_to_dict(world)
+    data["name"] = f"{mission.name}-replan-{t_switch:g}"
+    data["planner"]["duration"] = float(remaining)
+    given = states or {}
+    for d in data["drones"]:
+        p, v, a = given.get(d["id"]) or state_at(plan.trajectory(d["id"]), t_switch)
+        d["start"] = {"position": _floats(p), "velocity": _floats(v), "acceleration": _floats(a)}
+    piece_mission = parse_mission(data, f"<{data['name']}>")
+    piece = plan_mission(piece_mission, constraints, solver, tracking_tolerance)
+    joined = join(plan, piece.plan, t_switch) if piece.certified and piece.plan else None
+    return ReplanResult(joined, piece, piece_mission, t_switch)
+
+
+def _floats(x: np.ndarray) -> list[float]:
+    return [float(v) for v in np.asarray(x, dtype=float).ravel()]
