@@ -156,3 +156,25 @@ def test_duplicate_system_id_in_flight_holds_the_fleet() -> None:
             evil.close()
 
     run(main(), timeout=60.0)
+
+
+def test_a_second_fleet_with_the_same_ids_on_the_same_ports_is_refused_before_arming() -> None:
+    """Two mock fleets (two SITL runs) both sending to our ports with system ids 1 and 2: the
+    ground cannot tell which is the mission's; preflight fails with both addresses (exit 3) and
+    neither fleet is armed."""
+    from gcs_bezier.service import EXIT_NOT_READY
+
+    async def main() -> None:
+        n = 2
+        port = free_port_block(n)
+        mission = parse_mission(example_data(port, n))
+        ours = MockFleet(n, speed_factor=SPEED, base_port=port, origin=ORIGIN, **FAST)
+        theirs = MockFleet(n, speed_factor=SPEED, base_port=port, origin=ORIGIN, **FAST)
+        async with ours, theirs:
+            result = await fly_mission(mission, config(), say=lambda s: None)
+            assert result.status == EXIT_NOT_READY, result.reason
+            assert "duplicate system id 1" in result.reason
+            assert "duplicate system id 2" in result.reason
+            assert not any(v.armed for v in [*ours.vehicles, *theirs.vehicles])
+
+    run(main())
