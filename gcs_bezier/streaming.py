@@ -262,6 +262,8 @@ class SetpointStream:
         self._sampler = _FleetSampler(trajectories)
         self._index = {d: i for i, d in enumerate(ids)}
         self._lead = self._lead_groups(lead or {})
+        self._max_lead = max((max(h, v) for h, v, _ in self._lead), default=0.0)
+        self._sampled_until = -math.inf  # the latest plan time sampled (a switch must be later)
         self._t_first = {d: tr.t_start for d, tr in zip(ids, trajectories, strict=True)}
         self._t_last = {d: tr.t_end for d, tr in zip(ids, trajectories, strict=True)}
         self._start_hold = {
@@ -302,10 +304,25 @@ class SetpointStream:
                 groups.setdefault((float(horizontal), float(vertical)), []).append(self._index[d])
         return [(h, v, np.array(rows)) for (h, v), rows in groups.items()]
 
+    def switch(self, plan: Plan, t_switch: float) -> bool:
+        """Stream ``plan`` from now on, provided no setpoint has been sampled at or after
+        mission time ``t_switch`` yet (the leads included). For a plan that agrees with the
+        current one before ``t_switch`` (a replan's joined plan) the switch then happens
+        exactly there, continuous as the plans are. False: too late, nothing changed."""
+        if self._sampled_until >= t_switch:
+            return False
+        trajectories = [plan.trajectory(d) for d in self.drones]
+        self.plan = plan
+        self._sampler = _FleetSampler(trajectories)
+        self._t_first = {d: tr.t_start for d, tr in zip(self.drones, trajectories, strict=True)}
+        self._t_last = {d: tr.t_end for d, tr in zip(self.drones, trajectories, strict=True)}
+        return True
+
     def _sample(self, t: float | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The plan at mission time ``t``, each drone's axes at ``t`` plus its lead."""
         if t is None:
             return self._sampler.sample(-math.inf)
+        self._sampled_until = max(self._sampled_until, t + self._max_lead)
         pos, vel, acc = self._sampler.sample(t)
         vertical = self._sampler.dims == 3
         for horizontal_lead, vertical_lead, rows in self._lead:

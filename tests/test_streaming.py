@@ -516,3 +516,50 @@ def test_a_failing_on_clock_does_not_stop_the_stream() -> None:
     stream.start()
     run(stream, until=EPOCH + 1.0)
     assert stream.stats().ticks == 20 and stream.clock_segments == [(EPOCH, 0.0, 1.0)]
+
+
+# -- switching plans -----------------------------------------------------------------------
+
+
+def test_switch_to_a_replanned_plan_is_continuous_and_exact() -> None:
+    """A replan joined at t = 5.6 s (the paper's example 1, walker1 appears), switched to while
+    the stream runs: setpoints before 5.6 s are the old plan's, from 5.6 s the new one's, and
+    the step across the switch is no jump (under 1.5 times its neighbours); a switch asked for
+    once the stream has sampled past its instant is refused and changes nothing."""
+    from pathlib import Path
+
+    import yaml
+
+    from gcs_bezier.mission import parse_mission
+    from gcs_bezier.planner.fleet import plan_mission
+    from gcs_bezier.planner.replan import replan, world_at
+
+    example = Path(__file__).resolve().parent.parent / "examples" / "paper_ex1_two_drones.yaml"
+    mission = parse_mission(yaml.safe_load(example.read_text()))
+    old = plan_mission(world_at(mission, 0.0)).plan
+    assert old is not None
+    t_s = 5.6
+    new = replan(mission, old, t_s).plan
+    assert new is not None
+    clock = FakeClock()
+    rec = Recorder(clock)
+    stream = SetpointStream(old, rec, rate_hz=20.0, clock=clock)
+    answers: list[bool] = []
+    rec.hooks[("d1", 0)] = stream.start
+    rec.hooks[("d2", 100)] = lambda: answers.append(stream.switch(new, t_s))  # t = 5.0 s
+    rec.hooks[("d2", 130)] = lambda: answers.append(stream.switch(old, t_s))  # t = 6.5 s
+    run(stream, until=EPOCH + 10.0)
+    assert answers == [True, False]
+    assert stream.plan is new
+    for d in ("d1", "d2"):
+        sends = [s for s in rec.of(d) if s[0] is not None]
+        t = np.array([s[0] for s in sends])
+        pos = np.array([s[1] for s in sends])
+        vel = np.array([s[2] for s in sends])
+        before, after = t < t_s - 1e-9, t >= t_s - 1e-9
+        np.testing.assert_allclose(pos[before], old.trajectory(d).position(t[before]), atol=1e-12)
+        np.testing.assert_allclose(pos[after], new.trajectory(d).position(t[after]), atol=1e-12)
+        np.testing.assert_allclose(vel[after], new.trajectory(d).velocity(t[after]), atol=1e-12)
+        steps = np.linalg.norm(np.diff(pos, axis=0), axis=1)
+        k = int(np.argmax(after))  # the first setpoint of the new plan
+        assert steps[k - 1] < 1.5 * max(steps[k - 2], steps[k])  # no jump at the switch
