@@ -29,14 +29,17 @@ State = tuple[np.ndarray, np.ndarray, np.ndarray]  # position, velocity, acceler
 MIN_REMAINING = 0.5  # s: a replan needs some time left before the arrival
 
 
-def world_at(mission: Mission, t: float, *, keep_unknown: bool = False) -> Mission:
+def world_at(
+    mission: Mission, t: float, *, known_at: float | None = None, keep_unknown: bool = False
+) -> Mission:
     """The mission as seen at mission time ``t``, with times counted from ``t``: the obstacles
-    known by then (``appear_at <= t``; all of them with ``keep_unknown``), each moving one's
-    centre where it is at ``t`` (``center + velocity t``)."""
+    known by ``known_at`` (default ``t``; ``appear_at <= known_at``; all of them with
+    ``keep_unknown``), each moving one's centre where it is at ``t`` (``center + velocity t``)."""
     data = mission_to_dict(mission)
+    known = t if known_at is None else known_at
     kept = []
     for o in data.get("obstacles", []):
-        if not keep_unknown and float(o.get("appear_at", 0.0)) > t + 1e-12:
+        if not keep_unknown and float(o.get("appear_at", 0.0)) > known + 1e-12:
             continue
         v = o.get("velocity") or []
         if v:
@@ -119,17 +122,19 @@ def replan(
     constraints: str | None = None,
     solver: str = "auto",
     tracking_tolerance: float | None = None,
+    known_at: float | None = None,
 ) -> ReplanResult:
     """Plan every drone anew from ``t_switch`` (module docstring). ``states``: measured
     states (fleet frame) for the drones that are off their plans; the others join their own
-    plan in position, velocity and acceleration."""
+    plan in position, velocity and acceleration. ``known_at``: the mission time the world is
+    known at (default ``t_switch``; a replan started before its switch knows less)."""
     remaining = plan.t_end - t_switch
     if not (0.0 <= t_switch and remaining >= MIN_REMAINING):
         raise ValueError(
             f"t_switch {t_switch:g} s leaves {remaining:.3g} s of a {plan.t_end:g} s plan: "
             f"a replan needs at least {MIN_REMAINING:g} s"
         )
-    world = world_at(mission, t_switch)
+    world = world_at(mission, t_switch, known_at=known_at)
     data = mission_to_dict(world)
     data["name"] = f"{mission.name}-replan-{t_switch:g}"
     data["planner"]["duration"] = float(remaining)

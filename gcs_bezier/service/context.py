@@ -37,6 +37,9 @@ class FlightContext:
         self.tracking_limit = float(config.max_tracking_error or math.inf)
         self.plan: Plan | None = None
         self.mission_start = 0.0  # plan time at which the mission's own plan begins
+        #: mission time up to which obstacles are known (``appear_at``): 0 until a replan
+        self.known_at = 0.0
+        self.resumed = False  # the plan is a resumed flight's, on a restarted mission clock
         self.stream: SetpointStream | None = None
         self.min_separation = math.inf
         self.safety_violation = False

@@ -32,6 +32,7 @@ Times: plan and mission times are *sim* seconds, i.e. wall seconds times ``speed
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import math
 import signal
 import time
@@ -64,6 +65,7 @@ from .log import FlightLog
 from .monitor import Monitor
 from .planning import plan_flight, plan_resume
 from .plans import concat_plans, sub_mission
+from .replanning import Replanner
 from .status import DroneRow, FleetStatus, StatusDisplay
 
 __all__ = [
@@ -376,8 +378,18 @@ class FlightService:
         for a in ctx.agents:
             a.set_stage(Stage.FOLLOWING)
         ctx.say(f"mission clock started ({ctx.plan.t_end:.2f} s of plan)")
-        while not ctx.stream.finished and not ctx.aborted:
-            await ctx.sleep_sim(0.1)
+        replanner = Replanner(ctx)
+        task = None
+        if replanner.instants and not ctx.resumed:
+            task = asyncio.create_task(replanner.run(), name="replanner")
+        try:
+            while not ctx.stream.finished and not ctx.aborted:
+                await ctx.sleep_sim(0.1)
+        finally:
+            if task is not None:
+                task.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await task
         if not ctx.aborted:
             for a in ctx.agents:
                 a.set_stage(Stage.SETTLING)
@@ -465,6 +477,7 @@ class FlightService:
         if down:
             raise FlightError(EXIT_ABORTED, f"not airborne: {', '.join(down)}")
         await plan_resume(ctx)
+        ctx.resumed = True
         ctx.clear_abort()
         self._start_stream()
         await fleet_ops.enter_offboard(ctx)

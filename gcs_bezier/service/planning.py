@@ -10,6 +10,7 @@ import numpy as np
 
 from ..plan import Plan
 from ..planner.fleet import plan_mission
+from ..planner.replan import world_at
 from .config import EXIT_NO_PLAN, FlightError, Stage
 from .context import FlightContext
 from .plans import concat_plans, plan_between, plan_or_fail
@@ -59,7 +60,7 @@ async def plan_flight(ctx: FlightContext, airborne: bool = False) -> None:
         )
     ctx.mission_start = sum(p.t_end for p in pieces)
     ctx.say("planning the mission")
-    res = await asyncio.to_thread(plan_mission, m)
+    res = await asyncio.to_thread(plan_mission, world_at(m, 0.0))  # what is known at t = 0
     pieces.append(plan_or_fail(res, "mission"))
     ctx.plan = concat_plans(m.name, pieces)
     ctx.log.write("plan", plan=ctx.plan.to_dict(), mission_start=ctx.mission_start)
@@ -94,7 +95,7 @@ async def plan_piece(
     """A certified minimum-time piece between two fleet states, planned off the event loop,
     every drone above ``floor`` (its largest local down; default: ``min_transit_altitude``
     up); ``floor_down`` lowers the geofence floor (:func:`~.plans.sub_mission`)."""
-    m = ctx.mission
+    m = world_at(ctx.mission, 0.0, known_at=ctx.known_at)  # the obstacles known by now
     ceiling_down = None
     if floor is None:
         floor = np.full(len(ctx.agents), -ctx.config.min_transit_altitude)

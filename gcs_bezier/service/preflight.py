@@ -57,9 +57,19 @@ def check_mission(mission: Mission) -> FleetFrame:
     missing = [d.id for d in m.drones if not d.link]
     if missing:
         raise FlightError(EXIT_USAGE, f"drones without a link URL: {', '.join(missing)}")
-    if any(o.moving for o in m.obstacles):
+    early = [o.id for o in m.obstacles if o.moving and o.appear_at <= 0.0]
+    if early:
         raise FlightError(
-            EXIT_USAGE, "moving obstacles are not supported by fly yet (transition timing)"
+            EXIT_USAGE,
+            f"moving obstacles known from the start ({', '.join(early)}) are not supported by "
+            "fly yet (the climb and the transition come before the mission clock); one that "
+            "appears later (appear_at > 0) is replanned for in flight",
+        )
+    if m.on_link_return == "resume" and any(o.moving for o in m.obstacles):
+        raise FlightError(
+            EXIT_USAGE,
+            "on_link_return: resume with moving obstacles is not supported yet (a resumed "
+            "flight restarts the mission clock); use land or hold",
         )
     return FleetFrame.from_origin(m.origin)
 

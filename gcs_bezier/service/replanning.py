@@ -1,0 +1,106 @@
+"""Replanning in flight for obstacles the mission says appear later (``appear_at``): each is
+unknown until the mission clock reaches its instant; then the fleet is replanned from a
+switch instant a little ahead (:func:`~gcs_bezier.planner.replan.replan`: C2 with the plan
+flown, certified by the exact checker with R + 2e against the world known then), off the
+event loop, and the setpoint stream switches to the joined plan exactly at that instant.
+A replan that finds no certified plan, or is not ready before its switch instant, holds the
+fleet: the plan flown is not certified against the world any more.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+
+from ..planner.replan import join, replan, since
+from .context import FlightContext
+
+__all__ = ["REPLAN_LEAD", "Replanner"]
+
+REPLAN_LEAD = 0.5  # sim s at least between an obstacle's appearance and its switch instant
+LEAD_PER_PLAN = 3.0  # the switch is this many times the last replan's duration ahead
+POLL = 0.01  # wall s between looks at the mission clock
+
+
+class Replanner:
+    """One flight's in-flight replans, run as a task while the mission is followed."""
+
+    def __init__(self, ctx: FlightContext) -> None:
+        self.ctx = ctx
+        self.instants = sorted(
+            {float(o.appear_at) for o in ctx.mission.obstacles if o.appear_at > 0.0}
+        )
+        self.last_duration = 0.0  # wall s of the last replan
+        self.replans = 0
+
+    def _mission_time(self) -> float | None:
+        stream = self.ctx.stream
+        t = stream.mission_time() if stream is not None else None
+        return None if t is None else t - self.ctx.mission_start
+
+    async def run(self) -> None:
+        """Until every appearance has been replanned for, or the flight holds."""
+        ctx = self.ctx
+        for appear in self.instants:
+            while True:
+                if ctx.aborted:
+                    return
+                now = self._mission_time()
+                if now is not None and now >= appear:
+                    break
+                await asyncio.sleep(POLL)
+            await self._replan(appear)
+
+    async def _replan(self, appear: float) -> None:
+        ctx, cfg = self.ctx, self.ctx.config
+        assert ctx.plan is not None and ctx.stream is not None
+        now = self._mission_time() or appear
+        lead = max(REPLAN_LEAD, LEAD_PER_PLAN * self.last_duration * cfg.speed_factor)
+        t_switch = now + lead
+        names = ", ".join(o.id for o in ctx.mission.obstacles if o.appear_at == appear)
+        mission_plan = since(ctx.plan, ctx.mission_start)
+        if t_switch > mission_plan.t_end - 0.5:
+            ctx.say(f"{names} appeared at t = {appear:g} s, after the plan's end: not replanned")
+            return
+        started = time.monotonic()
+        result = await asyncio.to_thread(
+            replan,
+            ctx.mission,
+            mission_plan,
+            t_switch,
+            tracking_tolerance=ctx.tracking_tolerance,
+            known_at=now,
+        )
+        self.last_duration = time.monotonic() - started
+        ms = 1000 * self.last_duration
+        if result.plan is None:
+            why = result.piece.reason or "no certified plan"
+            ctx.log.write("replan", None, appeared=names, t_switch=t_switch, ok=False, why=why)
+            ctx.request_abort(f"{names} appeared at t = {appear:g} s: no certified replan ({why})")
+            return
+        tail = since(result.plan, t_switch)
+        full = join(ctx.plan, tail, ctx.mission_start + t_switch)
+        if not ctx.stream.switch(full, ctx.mission_start + t_switch):
+            ctx.log.write("replan", None, appeared=names, t_switch=t_switch, ok=False, ms=ms)
+            ctx.request_abort(
+                f"{names} appeared at t = {appear:g} s: the replan took {ms:.0f} ms, past its "
+                f"switch at t = {t_switch:.2f} s"
+            )
+            return
+        ctx.plan = full
+        ctx.known_at = now
+        self.replans += 1
+        ctx.log.write(
+            "replan",
+            None,
+            appeared=names,
+            t_switch=t_switch,
+            ok=True,
+            ms=ms,
+            plan=full.to_dict(),
+            mission_start=ctx.mission_start,
+        )
+        ctx.say(
+            f"replanned: {names} appeared at t = {appear:g} s; certified in {ms:.0f} ms, "
+            f"switched at t = {t_switch:.2f} s"
+        )

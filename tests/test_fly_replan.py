@@ -1,0 +1,99 @@
+"""Replanning in flight for an obstacle that appears (``appear_at``): a sphere put on d1's
+planned path, unknown until t = 2 s of the mission. The plan made before does not clear it
+(exact checker); in flight the fleet is replanned and switched to the new plan, the ground
+truth keeps every drone out of the sphere and R apart, and the fleet arrives."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from test_fly import FAST, ORIGIN, SPEED, config, example_data, run
+
+from gcs_bezier.checker import check_plan
+from gcs_bezier.mission import parse_mission
+from gcs_bezier.planner.fleet import plan_mission
+from gcs_bezier.planner.replan import world_at
+from gcs_bezier.service import EXIT_ABORTED, EXIT_OK, FlightService, read_log
+from sitl_mock import MockFleet, free_port_block, min_separation
+
+RADIUS = 0.6  # m
+APPEAR = 1.5  # s of mission time (of 7.4 s)
+ON_PATH_AT = 4.6  # s: where d1's first plan passes then, 5.6 m before its goal
+
+
+def _with_balloon(port: int, n: int, at: float | None) -> tuple[Any, np.ndarray, Any]:
+    """The example with a sphere on d1's first plan at ``at`` s (None: on its goal)."""
+    data = example_data(port, n)
+    first = plan_mission(world_at(parse_mission(data), 0.0))
+    assert first.plan is not None
+    tr = first.plan.trajectory("d1")
+    center = tr.position(tr.t_end if at is None else at)
+    balloon = {
+        "id": "balloon",
+        "type": "sphere",
+        "center": [float(x) for x in center],
+        "radius": RADIUS,
+        "appear_at": APPEAR,
+    }
+    data["obstacles"] = [*data.get("obstacles", []), balloon]
+    return parse_mission(data), center, first.plan
+
+
+def test_an_obstacle_that_appears_is_replanned_for_in_flight(tmp_path: Path) -> None:
+    async def main() -> None:
+        n = 3
+        port = free_port_block(n)
+        mission, center, first = _with_balloon(port, n, ON_PATH_AT)
+        assert not check_plan(first, mission).ok  # the first plan runs into it
+        lines: list[str] = []
+        async with MockFleet(n, speed_factor=SPEED, base_port=port, origin=ORIGIN, **FAST) as fleet:
+            rec = fleet.record(rate=50)
+            service = FlightService(mission, config(log_dir=tmp_path), say=lines.append)
+            result = await service.run()
+            rec.close()
+            assert result.status == EXIT_OK, (result.reason, lines[-5:])
+            assert any("replanned: balloon" in line for line in lines), lines
+            # the ground truth, the whole flight: out of the sphere, R apart, at the goals
+            for row in rec.rows:
+                d = math.dist((row.north, row.east, row.down), center)
+                assert d >= RADIUS, (row.sysid, row.t, d)
+            assert min_separation(rec.rows, n) >= mission.limits.safety_distance
+            final = {row.sysid: row for row in rec.rows}
+            for i, dr in enumerate(mission.drones):
+                row = final[i + 1]
+                assert math.dist((row.north, row.east, row.down), dr.goal.position) < 0.5
+        replans = [x for x in read_log(tmp_path / "flight.jsonl") if x["kind"] == "replan"]
+        assert len(replans) == 1 and replans[0]["ok"]
+        assert replans[0]["t_switch"] > APPEAR
+        switched = service.plan
+        assert switched is not None
+        t_switch = service.mission_start + replans[0]["t_switch"]
+        for tr in switched.trajectories:  # the flown plan: C2 across the switch
+            for f in (tr.position, tr.velocity, tr.acceleration):
+                assert np.allclose(f(t_switch - 1e-7), f(t_switch + 1e-7), atol=1e-4)
+
+    run(main(), timeout=60.0)
+
+
+def test_no_certified_replan_holds_the_fleet(tmp_path: Path) -> None:
+    """The sphere appears over d1's goal: no plan can be certified any more, so the fleet holds
+    where it is (exit 4, the reason says so) and nobody flies into the sphere."""
+
+    async def main() -> None:
+        n = 3
+        port = free_port_block(n)
+        mission, center, _ = _with_balloon(port, n, None)
+        async with MockFleet(n, speed_factor=SPEED, base_port=port, origin=ORIGIN, **FAST) as fleet:
+            rec = fleet.record(rate=50)
+            result = await FlightService(mission, config(), say=lambda s: None).run()
+            rec.close()
+            assert result.status == EXIT_ABORTED, result.reason
+            assert "balloon appeared" in result.reason and "no certified replan" in result.reason
+            assert all(v.armed and v.mode == "AUTO.LOITER" for v in fleet.vehicles)
+            for row in rec.rows:
+                assert math.dist((row.north, row.east, row.down), center) >= RADIUS
+
+    run(main(), timeout=60.0)
