@@ -252,6 +252,12 @@ def _add_fly_parser(sub: Any) -> None:
     )
     f.add_argument("--log", metavar="DIR", help="write the JSON-lines flight log into DIR")
     f.add_argument(
+        "--obstacle-feed",
+        metavar="HOST:PORT",
+        help="take JSON obstacle updates on this UDP endpoint in flight and replan for them "
+        "(scripts/send_obstacle.py sends one; see docs/operations.md)",
+    )
+    f.add_argument(
         "--speed-factor",
         type=_positive_float,
         default=1.0,
@@ -351,6 +357,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
         lag_compensation=args.lag_compensation,
         clamp_limits=args.clamp_limits,
         level_ground=args.level_ground,
+        obstacle_feed=args.obstacle_feed,
     )
     try:
         result = asyncio.run(fly_mission(mission, config, handle_signals=True, status=True))

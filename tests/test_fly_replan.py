@@ -5,6 +5,7 @@ truth keeps every drone out of the sphere and R apart, and the fleet arrives."""
 
 from __future__ import annotations
 
+import asyncio
 import math
 from pathlib import Path
 from typing import Any
@@ -97,3 +98,69 @@ def test_no_certified_replan_holds_the_fleet(tmp_path: Path) -> None:
                 assert math.dist((row.north, row.east, row.down), center) >= RADIUS
 
     run(main(), timeout=60.0)
+
+
+def test_an_obstacle_from_the_live_feed_is_replanned_for(tmp_path: Path) -> None:
+    """The same sphere sent over the live feed (UDP JSON, ``fly --obstacle-feed``) at t = 1.5 s,
+    after a datagram that is not JSON: the junk is refused and said, the sphere is replanned
+    for, the ground truth stays out of it, the fleet arrives."""
+    import json
+    import socket
+
+    async def main() -> None:
+        n = 3
+        port = free_port_block(n + 1)
+        feed = port + n
+        mission, center, _ = _with_balloon(port, n, ON_PATH_AT)
+        mission = mission.model_copy(update={"obstacles": mission.obstacles[:-1]})  # not scripted
+        lines: list[str] = []
+        async with MockFleet(n, speed_factor=SPEED, base_port=port, origin=ORIGIN, **FAST) as fleet:
+            rec = fleet.record(rate=50)
+            cfg = config(obstacle_feed=f"127.0.0.1:{feed}")
+            service = FlightService(mission, cfg, say=lines.append)
+            flight = asyncio.create_task(service.run())
+            while (t := service.stream.mission_time() if service.stream else None) is None or (
+                t - service.mission_start < APPEAR
+            ):
+                assert not flight.done(), flight.result()
+                await asyncio.sleep(0.005)
+            update = {
+                "id": "balloon",
+                "type": "sphere",
+                "center": list(map(float, center)),
+                "radius": RADIUS,
+            }
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+                s.sendto(b"{not json", ("127.0.0.1", feed))
+                s.sendto(json.dumps(update).encode(), ("127.0.0.1", feed))
+            result = await flight
+            rec.close()
+            assert result.status == EXIT_OK, (result.reason, lines[-5:])
+            assert any("obstacle feed: refused: not JSON" in line for line in lines), lines
+            assert any("replanned: balloon" in line for line in lines), lines
+            for row in rec.rows:
+                assert math.dist((row.north, row.east, row.down), center) >= RADIUS
+            assert min_separation(rec.rows, n) >= mission.limits.safety_distance
+
+    run(main(), timeout=60.0)
+
+
+def test_feed_updates_are_moved_to_mission_time_zero_and_checked() -> None:
+    from gcs_bezier.service.obstacle_feed import MAX_DATAGRAM, parse_update
+
+    ok, errors = parse_update(
+        b'{"id": "w", "type": "sphere", "center": [1, 2, -5], "radius": 1,'
+        b' "velocity": [0, -1, 0], "t": 4.0}',
+        now=5.0,
+    )
+    assert not errors and len(ok) == 1
+    assert ok[0].center == (1.0, 6.0, -5.0) and ok[0].appear_at == 5.0  # center + v t = [1, 2]
+    for bad, why in [
+        (b"{", "not JSON"),
+        (b'{"id": "x", "type": "sphere", "center": [0, 0, 0]}', "radius"),
+        (b'{"id": "x", "type": "sphere", "center": [0, 0, 0], "radius": 1, "t": "now"}', "t "),
+        (b"[1]", "JSON object"),
+        (b" " * (MAX_DATAGRAM + 1), "at most"),
+    ]:
+        ok, errors = parse_update(bad, now=1.0)
+        assert not ok and errors and why in errors[0], (bad[:40], errors)

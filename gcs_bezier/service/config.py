@@ -115,6 +115,8 @@ class FlightConfig:
     #: (PX4 SITL: -1.7 to +0.4 m seen) and so offsets the drones' altitudes from each other
     level_ground: bool = False
     max_ground_spread: float = 0.5  # m of disagreement between grounds that preflight warns of
+    #: HOST:PORT of a UDP endpoint taking JSON obstacle updates in flight (service/obstacle_feed)
+    obstacle_feed: str | None = None
 
     def __post_init__(self) -> None:
         if self.on_arrival not in (None, "hold", "land"):

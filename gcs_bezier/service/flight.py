@@ -49,6 +49,7 @@ from .config import (
     EXIT_ABORTED,
     EXIT_INTERRUPTED,
     EXIT_NOT_ARRIVED,
+    EXIT_NOT_READY,
     EXIT_OK,
     EXIT_SAFETY,
     DroneSummary,
@@ -63,6 +64,7 @@ from .heap import frozen_heap
 from .lag import setpoint_lead
 from .log import FlightLog
 from .monitor import Monitor
+from .obstacle_feed import ObstacleFeed
 from .planning import plan_flight, plan_resume
 from .plans import concat_plans, sub_mission
 from .replanning import Replanner
@@ -101,6 +103,8 @@ class FlightService:
         #: the first command to a vehicle is about to go out (or went): from here a Ctrl-C
         #: holds, lands or disarms the fleet rather than just exiting
         self.commanding = False
+        self.replanner = Replanner(self.ctx)
+        self._feed: ObstacleFeed | None = None
 
     # -- what tests and the status display read ----------------------------------------------
     @property
@@ -242,7 +246,7 @@ class FlightService:
                     a.arrival_error,
                     a.max_tracking_error,
                     counts.get(a.id, 0),
-                )  # fmt: skip
+                )
                 for a in ctx.agents
             },
             min_separation=ctx.min_separation if math.isfinite(ctx.min_separation) else None,
@@ -303,6 +307,8 @@ class FlightService:
     async def _fly(self) -> None:
         ctx = self.ctx
         self.commanding = True
+        self.replanner = Replanner(ctx)
+        await self._open_feed()
         monitor = asyncio.create_task(self.monitor.run(), name="monitor")
         try:
             await self._take_off()
@@ -314,11 +320,38 @@ class FlightService:
             await self._end_at_goals()
         finally:
             ctx.monitoring = False
+            if self._feed is not None:
+                self._feed.close()
             monitor.cancel()
             try:
                 await monitor
             except asyncio.CancelledError:
                 pass
+
+    async def _open_feed(self) -> None:
+        """The live obstacle feed, when the config names one (:mod:`.obstacle_feed`)."""
+        ctx, where = self.ctx, self.ctx.config.obstacle_feed
+        if not where:
+            return
+        host, _, port = where.rpartition(":")
+
+        def mission_time() -> float | None:
+            t = ctx.stream.mission_time() if ctx.stream is not None else None
+            return None if t is None else t - ctx.mission_start
+
+        def refused(why: str) -> None:
+            ctx.say(f"obstacle feed: refused: {why}")
+            ctx.log.write("feed_error", None, text=why)
+
+        feed = ObstacleFeed(
+            host or "127.0.0.1", int(port), mission_time, self.replanner.add, refused
+        )
+        try:
+            await feed.open()
+        except OSError as exc:
+            raise FlightError(EXIT_NOT_READY, f"obstacle feed {where}: {exc.strerror}") from None
+        self._feed = feed
+        ctx.say(f"obstacle feed: listening on udp {feed.host}:{feed.port} (JSON obstacles)")
 
     async def _take_off(self) -> None:
         """Up to the start hold, streaming, every drone in OFFBOARD (GUIDED) and armed: from
@@ -378,9 +411,9 @@ class FlightService:
         for a in ctx.agents:
             a.set_stage(Stage.FOLLOWING)
         ctx.say(f"mission clock started ({ctx.plan.t_end:.2f} s of plan)")
-        replanner = Replanner(ctx)
+        replanner = self.replanner
         task = None
-        if replanner.instants and not ctx.resumed:
+        if (replanner.instants or self._feed is not None) and not ctx.resumed:
             task = asyncio.create_task(replanner.run(), name="replanner")
         try:
             while not ctx.stream.finished and not ctx.aborted:

@@ -10,12 +10,14 @@ fleet: the plan flown is not certified against the world any more.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import time
 
+from ..mission import Mission, Obstacle, mission_to_dict, parse_mission
 from ..planner.replan import join, replan, since
 from .context import FlightContext
 
-__all__ = ["REPLAN_LEAD", "Replanner"]
+__all__ = ["REPLAN_LEAD", "Replanner", "with_obstacles"]
 
 REPLAN_LEAD = 0.5  # sim s at least between an obstacle's appearance and its switch instant
 LEAD_PER_PLAN = 3.0  # the switch is this many times the last replan's duration ahead
@@ -23,7 +25,9 @@ POLL = 0.01  # wall s between looks at the mission clock
 
 
 class Replanner:
-    """One flight's in-flight replans, run as a task while the mission is followed."""
+    """One flight's in-flight replans, run as a task while the mission is followed: for the
+    mission's scripted appearances, and for the updates :meth:`add` is given (the live feed,
+    :mod:`.obstacle_feed`), several at once in one replan."""
 
     def __init__(self, ctx: FlightContext) -> None:
         self.ctx = ctx
@@ -32,6 +36,13 @@ class Replanner:
         )
         self.last_duration = 0.0  # wall s of the last replan
         self.replans = 0
+        self._fed: list[Obstacle] = []
+        self._wake = asyncio.Event()
+
+    def add(self, obstacles: list[Obstacle]) -> None:
+        """New or moved obstacles, known from now (their ``appear_at``)."""
+        self._fed.extend(obstacles)
+        self._wake.set()
 
     def _mission_time(self) -> float | None:
         stream = self.ctx.stream
@@ -39,28 +50,35 @@ class Replanner:
         return None if t is None else t - self.ctx.mission_start
 
     async def run(self) -> None:
-        """Until every appearance has been replanned for, or the flight holds."""
+        """Until the flight holds (cancelled at its end)."""
         ctx = self.ctx
-        for appear in self.instants:
-            while True:
-                if ctx.aborted:
-                    return
-                now = self._mission_time()
-                if now is not None and now >= appear:
-                    break
-                await asyncio.sleep(POLL)
-            await self._replan(appear)
+        pending = list(self.instants)
+        while not ctx.aborted:
+            now = self._mission_time()
+            due = [t for t in pending if now is not None and now >= t]
+            if now is not None and (due or self._fed):
+                pending = [t for t in pending if t not in due]
+                names = [o.id for o in ctx.mission.obstacles if o.appear_at in due]
+                fed, self._fed = self._fed, []
+                if fed:
+                    ctx.mission = with_obstacles(ctx.mission, fed)
+                    names += [o.id for o in fed]
+                await self._replan(", ".join(dict.fromkeys(names)), now)
+                continue
+            self._wake.clear()
+            with contextlib.suppress(TimeoutError):
+                async with asyncio.timeout(POLL):
+                    await self._wake.wait()
 
-    async def _replan(self, appear: float) -> None:
+    async def _replan(self, names: str, appear: float) -> None:
         ctx, cfg = self.ctx, self.ctx.config
         assert ctx.plan is not None and ctx.stream is not None
         now = self._mission_time() or appear
         lead = max(REPLAN_LEAD, LEAD_PER_PLAN * self.last_duration * cfg.speed_factor)
         t_switch = now + lead
-        names = ", ".join(o.id for o in ctx.mission.obstacles if o.appear_at == appear)
         mission_plan = since(ctx.plan, ctx.mission_start)
         if t_switch > mission_plan.t_end - 0.5:
-            ctx.say(f"{names} appeared at t = {appear:g} s, after the plan's end: not replanned")
+            ctx.say(f"{names} appeared at t = {appear:.2f} s, after the plan's end: not replanned")
             return
         started = time.monotonic()
         result = await asyncio.to_thread(
@@ -76,14 +94,16 @@ class Replanner:
         if result.plan is None:
             why = result.piece.reason or "no certified plan"
             ctx.log.write("replan", None, appeared=names, t_switch=t_switch, ok=False, why=why)
-            ctx.request_abort(f"{names} appeared at t = {appear:g} s: no certified replan ({why})")
+            ctx.request_abort(
+                f"{names} appeared at t = {appear:.2f} s: no certified replan ({why})"
+            )
             return
         tail = since(result.plan, t_switch)
         full = join(ctx.plan, tail, ctx.mission_start + t_switch)
         if not ctx.stream.switch(full, ctx.mission_start + t_switch):
             ctx.log.write("replan", None, appeared=names, t_switch=t_switch, ok=False, ms=ms)
             ctx.request_abort(
-                f"{names} appeared at t = {appear:g} s: the replan took {ms:.0f} ms, past its "
+                f"{names} appeared at t = {appear:.2f} s: the replan took {ms:.0f} ms, past its "
                 f"switch at t = {t_switch:.2f} s"
             )
             return
@@ -101,6 +121,15 @@ class Replanner:
             mission_start=ctx.mission_start,
         )
         ctx.say(
-            f"replanned: {names} appeared at t = {appear:g} s; certified in {ms:.0f} ms, "
+            f"replanned: {names} appeared at t = {appear:.2f} s; certified in {ms:.0f} ms, "
             f"switched at t = {t_switch:.2f} s"
         )
+
+
+def with_obstacles(mission: Mission, obstacles: list[Obstacle]) -> Mission:
+    """``mission`` with ``obstacles`` added, each replacing the one with its id."""
+    data = mission_to_dict(mission)
+    new = {o.id: o.model_dump(mode="json", exclude_none=True) for o in obstacles}
+    kept = [o for o in data.get("obstacles", []) if o["id"] not in new]
+    data["obstacles"] = kept + list(new.values())
+    return parse_mission(data, f"<{mission.name}>")
