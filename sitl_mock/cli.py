@@ -247,7 +247,7 @@ async def _run(args: argparse.Namespace, kwargs: dict) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, stop.set)
     # the vehicles fly in real time: a full collection over the imports' objects would stall
-    # the physics (80 ms measured); only what runs from here on is ever walked
+    # the physics; only what is allocated from here on is ever walked
     gc.freeze()
     try:
         await fleet.start()
