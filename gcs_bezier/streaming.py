@@ -304,6 +304,11 @@ class SetpointStream:
                 groups.setdefault((float(horizontal), float(vertical)), []).append(self._index[d])
         return [(h, v, np.array(rows)) for (h, v), rows in groups.items()]
 
+    @property
+    def max_lead(self) -> float:
+        """The largest lag-compensation lead (plan s ahead a setpoint is sampled)."""
+        return self._max_lead
+
     def switch(self, plan: Plan, t_switch: float) -> bool:
         """Stream ``plan`` from now on, provided no setpoint has been sampled at or after
         mission time ``t_switch`` yet (the leads included). For a plan that agrees with the

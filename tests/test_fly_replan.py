@@ -39,7 +39,14 @@ def _with_balloon(port: int, n: int, at: float | None) -> tuple[Any, np.ndarray,
         "radius": RADIUS,
         "appear_at": APPEAR,
     }
-    data["obstacles"] = [*data.get("obstacles", []), balloon]
+    far = {
+        "id": "far",
+        "type": "sphere",
+        "center": [40.0, 40.0, -5.0],
+        "radius": 1.0,
+        "appear_at": APPEAR - 1.0,
+    }  # out of everyone's way
+    data["obstacles"] = [*data.get("obstacles", []), far, balloon]
     return parse_mission(data), center, first.plan
 
 
@@ -57,6 +64,7 @@ def test_an_obstacle_that_appears_is_replanned_for_in_flight(tmp_path: Path) -> 
             rec.close()
             assert result.status == EXIT_OK, (result.reason, lines[-5:])
             assert any("replanned: balloon" in line for line in lines), lines
+            assert any("far appeared" in line and "stays certified" in line for line in lines)
             # the ground truth, the whole flight: out of the sphere, R apart, at the goals
             for row in rec.rows:
                 d = math.dist((row.north, row.east, row.down), center)
@@ -66,8 +74,10 @@ def test_an_obstacle_that_appears_is_replanned_for_in_flight(tmp_path: Path) -> 
             for i, dr in enumerate(mission.drones):
                 row = final[i + 1]
                 assert math.dist((row.north, row.east, row.down), dr.goal.position) < 0.5
-        replans = [x for x in read_log(tmp_path / "flight.jsonl") if x["kind"] == "replan"]
-        assert len(replans) == 1 and replans[0]["ok"]
+        logged = [x for x in read_log(tmp_path / "flight.jsonl") if x["kind"] == "replan"]
+        assert [x.get("kept", False) for x in logged] == [True, False]  # far kept, balloon not
+        replans = logged[1:]
+        assert replans[0]["ok"]
         assert replans[0]["t_switch"] > APPEAR
         switched = service.plan
         assert switched is not None
@@ -112,7 +122,7 @@ def test_an_obstacle_from_the_live_feed_is_replanned_for(tmp_path: Path) -> None
         port = free_port_block(n + 1)
         feed = port + n
         mission, center, _ = _with_balloon(port, n, ON_PATH_AT)
-        mission = mission.model_copy(update={"obstacles": mission.obstacles[:-1]})  # not scripted
+        mission = mission.model_copy(update={"obstacles": mission.obstacles[:-2]})  # not scripted
         lines: list[str] = []
         async with MockFleet(n, speed_factor=SPEED, base_port=port, origin=ORIGIN, **FAST) as fleet:
             rec = fleet.record(rate=50)

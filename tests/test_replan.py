@@ -13,10 +13,10 @@ import yaml
 
 from gcs_bezier import bezier
 from gcs_bezier.checker import check_plan
-from gcs_bezier.mission import Mission, State, parse_mission
+from gcs_bezier.mission import Mission, State, mission_to_dict, parse_mission
 from gcs_bezier.plan import Plan
 from gcs_bezier.planner.fleet import plan_mission
-from gcs_bezier.planner.replan import replan, since, until, world_at
+from gcs_bezier.planner.replan import replan, since, still_certified, until, world_at
 
 EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "paper_ex1_two_drones.yaml"
 
@@ -111,3 +111,20 @@ def _state(plan: Plan, drone: str, t: float) -> State:
         velocity=tuple(tr.velocity(t)),
         acceleration=tuple(tr.acceleration(t)),
     )
+
+
+def test_a_plan_out_of_the_way_of_what_appears_stays_certified(
+    mission: Mission, first: Plan
+) -> None:
+    # known at 0: nothing new, the plan passes; known at 5.6: walker1 is in d2's way
+    assert still_certified(mission, first, 5.6, known_at=0.0)
+    assert not still_certified(mission, first, 5.6)
+    # a sphere that appears at 5 s far from both paths: known, and out of the way
+    data = mission_to_dict(mission)
+    data["obstacles"] = [o for o in data["obstacles"] if not o["id"].startswith("walker")]
+    data["obstacles"].append(
+        {"id": "far", "type": "sphere", "center": [10.0, 30.0], "radius": 1.0, "appear_at": 5.0}
+    )
+    far = parse_mission(data)
+    assert [o.id for o in world_at(far, 5.6).obstacles] == ["pillar", "disc", "far"]
+    assert still_certified(far, first, 5.6)

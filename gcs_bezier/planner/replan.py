@@ -19,11 +19,22 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import bezier
+from ..checker import check_plan
 from ..mission import Mission, mission_to_dict, parse_mission
 from ..plan import BezierSegment, Plan, Trajectory
 from .fleet import PlanResult, plan_mission
 
-__all__ = ["ReplanResult", "State", "join", "replan", "since", "until", "world_at"]
+__all__ = [
+    "ReplanResult",
+    "State",
+    "from_switch",
+    "join",
+    "replan",
+    "since",
+    "still_certified",
+    "until",
+    "world_at",
+]
 
 State = tuple[np.ndarray, np.ndarray, np.ndarray]  # position, velocity, acceleration
 MIN_REMAINING = 0.5  # s: a replan needs some time left before the arrival
@@ -128,24 +139,51 @@ def replan(
     states (fleet frame) for the drones that are off their plans; the others join their own
     plan in position, velocity and acceleration. ``known_at``: the mission time the world is
     known at (default ``t_switch``; a replan started before its switch knows less)."""
+    piece_mission = from_switch(mission, plan, t_switch, states, known_at=known_at)
+    piece = plan_mission(piece_mission, constraints, solver, tracking_tolerance)
+    joined = join(plan, piece.plan, t_switch) if piece.certified and piece.plan else None
+    return ReplanResult(joined, piece, piece_mission, t_switch)
+
+
+def from_switch(
+    mission: Mission,
+    plan: Plan,
+    t_switch: float,
+    states: Mapping[str, State] | None = None,
+    *,
+    known_at: float | None = None,
+) -> Mission:
+    """The mission from ``t_switch`` on (times from there): the world known at ``known_at``
+    (:func:`world_at`), every drone starting from its state then (the plan's, or the measured
+    one in ``states``), the goals and arrival time unchanged."""
     remaining = plan.t_end - t_switch
     if not (0.0 <= t_switch and remaining >= MIN_REMAINING):
         raise ValueError(
             f"t_switch {t_switch:g} s leaves {remaining:.3g} s of a {plan.t_end:g} s plan: "
             f"a replan needs at least {MIN_REMAINING:g} s"
         )
-    world = world_at(mission, t_switch, known_at=known_at)
-    data = mission_to_dict(world)
+    data = mission_to_dict(world_at(mission, t_switch, known_at=known_at))
     data["name"] = f"{mission.name}-replan-{t_switch:g}"
     data["planner"]["duration"] = float(remaining)
     given = states or {}
     for d in data["drones"]:
         p, v, a = given.get(d["id"]) or state_at(plan.trajectory(d["id"]), t_switch)
         d["start"] = {"position": _floats(p), "velocity": _floats(v), "acceleration": _floats(a)}
-    piece_mission = parse_mission(data, f"<{data['name']}>")
-    piece = plan_mission(piece_mission, constraints, solver, tracking_tolerance)
-    joined = join(plan, piece.plan, t_switch) if piece.certified and piece.plan else None
-    return ReplanResult(joined, piece, piece_mission, t_switch)
+    return parse_mission(data, f"<{data['name']}>")
+
+
+def still_certified(
+    mission: Mission,
+    plan: Plan,
+    t_switch: float,
+    *,
+    known_at: float | None = None,
+    tracking_tolerance: float | None = None,
+) -> bool:
+    """Whether ``plan`` from ``t_switch`` on passes the exact checker against the world known
+    at ``known_at``: then nothing needs replanning (a new obstacle out of everyone's way)."""
+    world = from_switch(mission, plan, t_switch, known_at=known_at)
+    return check_plan(since(plan, t_switch), world, tracking_tolerance=tracking_tolerance).ok
 
 
 def _floats(x: np.ndarray) -> list[float]:

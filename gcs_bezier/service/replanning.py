@@ -2,7 +2,9 @@
 unknown until the mission clock reaches its instant; then the fleet is replanned from a
 switch instant a little ahead (:func:`~gcs_bezier.planner.replan.replan`: C2 with the plan
 flown, certified by the exact checker with R + 2e against the world known then), off the
-event loop, and the setpoint stream switches to the joined plan exactly at that instant.
+event loop, and the setpoint stream switches to the joined plan exactly at that instant;
+unless the plan flown, checked against that world, is still certified (an obstacle out of
+everyone's way): then it is kept.
 A replan that finds no certified plan, or is not ready before its switch instant, holds the
 fleet: the plan flown is not certified against the world any more.
 """
@@ -14,13 +16,14 @@ import contextlib
 import time
 
 from ..mission import Mission, Obstacle, mission_to_dict, parse_mission
-from ..planner.replan import join, replan, since
+from ..planner.replan import join, replan, since, still_certified
 from .context import FlightContext
 
 __all__ = ["REPLAN_LEAD", "Replanner", "with_obstacles"]
 
 REPLAN_LEAD = 0.5  # sim s at least between an obstacle's appearance and its switch instant
-LEAD_PER_PLAN = 3.0  # the switch is this many times the last replan's duration ahead
+REPLAN_WALL = 0.2  # wall s allowed a replan besides what the last one took (a busy machine)
+LEAD_PER_PLAN = 3.0  # and this many times the last replan's duration
 POLL = 0.01  # wall s between looks at the mission clock
 
 
@@ -74,13 +77,30 @@ class Replanner:
         ctx, cfg = self.ctx, self.ctx.config
         assert ctx.plan is not None and ctx.stream is not None
         now = self._mission_time() or appear
-        lead = max(REPLAN_LEAD, LEAD_PER_PLAN * self.last_duration * cfg.speed_factor)
+        # the switch must come after every setpoint sampled before the replan is ready,
+        # the stream's lag-compensation lead included
+        wall = REPLAN_WALL + LEAD_PER_PLAN * self.last_duration
+        lead = max(REPLAN_LEAD, wall * cfg.speed_factor) + ctx.stream.max_lead
         t_switch = now + lead
         mission_plan = since(ctx.plan, ctx.mission_start)
         if t_switch > mission_plan.t_end - 0.5:
             ctx.say(f"{names} appeared at t = {appear:.2f} s, after the plan's end: not replanned")
             return
         started = time.monotonic()
+        e = ctx.tracking_tolerance
+        if await asyncio.to_thread(
+            still_certified, ctx.mission, mission_plan, t_switch, known_at=now, tracking_tolerance=e
+        ):
+            ms = 1000 * (time.monotonic() - started)
+            ctx.log.write(
+                "replan", None, appeared=names, t_switch=t_switch, ok=True, kept=True, ms=ms
+            )
+            ctx.say(
+                f"{names} appeared at t = {appear:.2f} s: the plan flown stays certified "
+                f"(checked in {ms:.0f} ms), not replanned"
+            )
+            ctx.known_at = now
+            return
         result = await asyncio.to_thread(
             replan,
             ctx.mission,
