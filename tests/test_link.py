@@ -331,11 +331,15 @@ def test_ardupilot_tcp_silent_until_asked_then_guided_takeoff() -> None:
             async with a, b:
                 await a.wait_heartbeat(3)
                 await b.wait_heartbeat(3)
-                await fleet.sleep(2.0)  # estimate settled long ago: still nothing but HEARTBEAT
+                await fleet.sleep(2.0)  # estimate settled long ago: still no stream
                 assert a.flavor is Flavor.ARDUPILOT and a.state.mode == "STABILIZE"
-                assert a.state.position is None and a.state.origin is None
-                # (TIMESYNC: the answers to the link's own requests, not a stream)
-                assert set(a.state.rates.counts) <= {"HEARTBEAT", "STATUSTEXT", "TIMESYNC"}
+                assert a.state.position is None
+                # TIMESYNC: the answers to the link's own requests; GPS_GLOBAL_ORIGIN and
+                # HOME_POSITION: sent once, unrequested, when the EKF origin is set (how soon
+                # after the heartbeat depends on how busy the machine is); none a stream
+                once = {"GPS_GLOBAL_ORIGIN", "HOME_POSITION"}
+                assert set(a.state.rates.counts) <= {"HEARTBEAT", "STATUSTEXT", "TIMESYNC", *once}
+                assert all(a.state.rates.counts.get(k, 0) <= 1 for k in once)
 
                 results = await a.request_rates()
                 assert results and all(r.accepted for r in results.values())

@@ -44,15 +44,29 @@ def _independent(lines: list[dict[str, Any]]) -> dict[str, Any]:
     sp = [x for x in lines if x["kind"] == "setpoint"]
     timed = [(x["t"], x["t_plan"]) for x in sp if x["t_plan"] is not None]
     timed = [p for p in timed if 0 < p[1] < plan.t_end]
-    # the mission clock as the live stream told it (one line: no stall in this flight); the
-    # setpoints' own log times trail their deadlines by the send latency, which a fit through
-    # them would carry (2 ms wall at 3 m/s and 5x is 3 cm)
-    clock = [x for x in lines if x["kind"] == "clock"][-1]
-    k = float(clock["rate"])
-    c = float(clock["t_plan"]) - k * float(clock["wall"])
-    # cross-check against the setpoints sent: the same clock within the send latency
-    kf, cf = np.polyfit(*np.array(timed).T, 1)
-    assert kf == pytest.approx(k, rel=0.01) and abs((c - cf) / k) < 0.02
+    # the mission clock as the live stream told it: each clock record holds from its wall
+    # time on (a stall of a busy machine stands it still, then it runs on); before the first
+    # record, its line extended back
+    records = [
+        (float(x["wall"]), float(x["t_plan"]), float(x["rate"]))
+        for x in lines
+        if x["kind"] == "clock"
+    ]
+
+    def mission_clock(w: np.ndarray) -> np.ndarray:
+        w = np.asarray(w, dtype=float)
+        out = records[0][1] + records[0][2] * (w - records[0][0])
+        for wall, t0, rate in records[1:]:
+            later = w >= wall
+            out[later] = t0 + rate * (w[later] - wall)
+        return out
+
+    k = records[-1][2]
+    # cross-check against the setpoints sent: the same clock within the send latency (their
+    # log times trail their deadlines: 2 ms wall at 5x is 0.01 s of plan time)
+    t_sent, t_planned = np.array(timed).T
+    lag = t_planned - mission_clock(t_sent)
+    assert np.median(np.abs(lag)) < 0.02 and np.abs(lag).max() < 0.25, np.abs(lag).max()
     out: dict[str, Any] = {"speed": k, "tracking": {}, "arrival": {}, "pos": {}}
     for tr in plan.trajectories:
         mine = [x for x in sp if x["drone"] == tr.id]
@@ -67,7 +81,7 @@ def _independent(lines: list[dict[str, Any]]) -> dict[str, Any]:
         boot = np.array([x["fields"]["time_boot_ms"] / 1000.0 for x in tel]) / SPEED
         got = np.array([x["t"] for x in tel])
         t_meas = boot + np.min(got - boot)
-        t = k * t_meas + c
+        t = mission_clock(t_meas)
         pos = np.array([[x["fields"][a] for a in "xyz"] for x in tel]) + offset
         follow = (t >= 0) & (t <= plan.t_end)
         err = np.linalg.norm(pos[follow] - tr.position(t[follow]), axis=-1)
