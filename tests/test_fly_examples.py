@@ -4,9 +4,11 @@ closer than R, and every drone's true position within the tracking budget e of i
 the instant the mission clock gave (the mock's truth against the service's clock, not the
 service's own measurement), and the service's own hold at e never called. The budget is
 e = 0.6 m for both flavors, PX4's default (on a quiet machine, flown alone: PX4 0.24-0.30 m,
-ArduCopter 0.16-0.23 m). Not flown here: paper_ex1 (its obstacles move, which ``fly`` refuses
-until it replans in flight) and swap50 (50 vehicles and the service in one process need more
-than the one core a test has, at any speed that keeps the suite short)."""
+ArduCopter 0.16-0.23 m). paper_ex1 is planar: flown in its plane at the takeoff altitude,
+its obstacles as cylinders, with e = 0.3 m, and its walkers appear at 5.6 s and 6.8 s: two
+replans in flight, the ground truth outside every obstacle from its replan on. Not flown here:
+swap50 (50 vehicles and the service in one process need more than the one core a test has, at
+any speed that keeps the suite short; measured in docs/benchmarks.md)."""
 
 from __future__ import annotations
 
@@ -29,6 +31,9 @@ SPEED = 2.0  # slower than the other flight tests: e is 0.6 m, not their 1.0 m
 #: sim s per wall s for a fleet this large: 16 vehicles and the service share one core
 SPEED_BY_SIZE = {16: 1.0}
 BUDGET = 0.6  # m, the tracking budget e of every flight here
+#: example 1's corridor leaves room for about 0.5 m more on every distance, and its second
+#: replan (walker2) for less: e = 0.3 m (measured on ex1: PX4 0.10 m, ArduCopter 0.15 m)
+BUDGETS = {"paper_ex1_two_drones": 0.3}
 TRUTH_SLACK = 0.1  # m the true position may add to e: the estimate lags the truth a little
 
 
@@ -39,7 +44,7 @@ def _mission(name: str, flavor: str, port: int) -> Any:
         tcp = f"tcp://127.0.0.1:{port + 10 * i}"
         d["link"] = f"udpin://127.0.0.1:{port + i}" if flavor == "px4" else tcp
         d["system_id"] = i + 1
-    data["limits"]["tracking_tolerance"] = BUDGET
+    data["limits"]["tracking_tolerance"] = BUDGETS.get(name, BUDGET)
     return parse_mission(data)
 
 
@@ -59,8 +64,28 @@ def _true_tracking(service: FlightService, fleet: MockFleet, rows: list[Any]) ->
     return out
 
 
+def _assert_clear(service: FlightService, fleet: MockFleet, rows: list[Any]) -> None:
+    """The ground truth outside every obstacle's radius (horizontally: the planar example's
+    obstacles fly as cylinders): the static ones the whole flight, one that appears from the
+    replan it caused on; one replan per appearance."""
+    mission = service.mission
+    late = sorted({o.appear_at for o in mission.obstacles if o.appear_at > 0})
+    switches = service.replanner.switches
+    assert len(switches) == len(late), switches
+    t_plan = mission_times(service.stream.clock_segments, fleet.wall_time([r.t for r in rows]))
+    t_mission = t_plan - service.mission_start
+    xy = np.array([(r.north, r.east) for r in rows])
+    for o in mission.obstacles:
+        since = 0.0 if o.appear_at == 0 else switches[late.index(o.appear_at)]
+        keep = t_mission >= since if o.appear_at > 0 else np.ones(len(rows), bool)
+        v = np.asarray(o.velocity[:2] if o.velocity else (0.0, 0.0))
+        centre = np.asarray(o.center[:2]) + np.outer(np.clip(t_mission, 0, None), v)
+        d = np.linalg.norm(xy - centre, axis=1)[keep]
+        assert d.min() >= o.radius - TRUTH_SLACK, (o.id, float(d.min()))
+
+
 @pytest.mark.parametrize("flavor", ["px4", "ardupilot"])
-@pytest.mark.parametrize("example", ["paper_ex2_five_drones", "swap16"])
+@pytest.mark.parametrize("example", ["paper_ex1_two_drones", "paper_ex2_five_drones", "swap16"])
 def test_example_flown_in_wind_on_the_fitted_model(example: str, flavor: str) -> None:
     px4 = flavor == "px4"
 
@@ -87,12 +112,14 @@ def test_example_flown_in_wind_on_the_fitted_model(example: str, flavor: str) ->
             result = await service.run()
             rec.close()
             e = service.tracking_tolerance
-            assert e == BUDGET
+            assert e == BUDGETS.get(example, BUDGET)
             assert result.status == EXIT_OK, (result.reason, fleet.timing())
             assert all(s.stage == "done" for s in result.drones.values()), result.drones
             r = mission.limits.safety_distance
             assert min_separation(rec.rows, n) >= r  # ground truth, the whole flight
             worst = _true_tracking(service, fleet, rec.rows)
             assert max(worst.values()) <= e + TRUTH_SLACK, worst
+            if mission.obstacles:
+                _assert_clear(service, fleet, rec.rows)
 
     run(main(), timeout=240.0)

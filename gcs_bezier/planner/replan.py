@@ -13,8 +13,9 @@ arrival time as before. Pure: no I/O, no asyncio.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -30,6 +31,7 @@ __all__ = [
     "from_switch",
     "join",
     "replan",
+    "replan_first",
     "since",
     "still_certified",
     "until",
@@ -143,6 +145,25 @@ def replan(
     piece = plan_mission(piece_mission, constraints, solver, tracking_tolerance)
     joined = join(plan, piece.plan, t_switch) if piece.certified and piece.plan else None
     return ReplanResult(joined, piece, piece_mission, t_switch)
+
+
+def replan_first(
+    mission: Mission,
+    plan: Plan,
+    switches: Sequence[float],
+    **kwargs: Any,
+) -> ReplanResult:
+    """:func:`replan` at each switch instant in turn until one is certified (the last result
+    otherwise): the planner is a local method (sequential convex programming), and a switch a
+    little later starts it from other directions where the first found no plan."""
+    result = None
+    for t in switches:
+        result = replan(mission, plan, t, **kwargs)
+        if result.plan is not None:
+            return result
+    if result is None:
+        raise ValueError("no switch instant given")
+    return result
 
 
 def from_switch(

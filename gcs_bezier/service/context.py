@@ -40,6 +40,7 @@ class FlightContext:
         #: mission time up to which obstacles are known (``appear_at``): 0 until a replan
         self.known_at = 0.0
         self.resumed = False  # the plan is a resumed flight's, on a restarted mission clock
+        self.plan_seconds = 0.0  # wall s the mission's own plan took (a replan's first guess)
         self.stream: SetpointStream | None = None
         self.min_separation = math.inf
         self.safety_violation = False

@@ -42,6 +42,7 @@ import numpy as np
 from ..link import Flavor
 from ..mission import Mission
 from ..plan import Plan
+from ..planar import lift_planar
 from ..streaming import MAX_RATE_HZ, SetpointStream
 from . import fleet_ops, preflight
 from .agent import DroneAgent
@@ -97,6 +98,10 @@ class FlightService:
         ) or "max_tracking_error" in mission.model_fields_set
         cfg = (config or FlightConfig()).resolved(mission)
         printer = say or (lambda line: print(line, flush=True))
+        self.planar_altitude: float | None = None
+        if mission.dims == 2:  # flown in its plane at the takeoff altitude (gcs_bezier.planar)
+            self.planar_altitude = float(cfg.takeoff_altitude or mission.takeoff_altitude)
+            mission = lift_planar(mission, self.planar_altitude)
         self.ctx = FlightContext(mission, cfg, printer, FlightLog(cfg.log_dir))
         self.monitor = Monitor(self.ctx)
         self._stream_task: asyncio.Task[None] | None = None
@@ -224,6 +229,11 @@ class FlightService:
     async def _prepare(self) -> None:
         """Everything before arming: checks, vehicle limits, budget, failsafes, the plan."""
         ctx = self.ctx
+        if self.planar_altitude is not None:
+            ctx.say(
+                f"planar mission: flown in its plane at {self.planar_altitude:g} m, every "
+                "obstacle a vertical cylinder"
+            )
         ctx.frame = preflight.check_mission(ctx.mission)
         await preflight.connect(ctx, self.monitor.on_position)
         preflight.preflight(ctx)

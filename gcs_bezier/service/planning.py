@@ -5,6 +5,7 @@ from where the fleet holds to the goals. Planning runs off the event loop."""
 from __future__ import annotations
 
 import asyncio
+import time
 
 import numpy as np
 
@@ -60,7 +61,9 @@ async def plan_flight(ctx: FlightContext, airborne: bool = False) -> None:
         )
     ctx.mission_start = sum(p.t_end for p in pieces)
     ctx.say("planning the mission")
+    started = time.monotonic()
     res = await asyncio.to_thread(plan_mission, world_at(m, 0.0))  # what is known at t = 0
+    ctx.plan_seconds = time.monotonic() - started
     pieces.append(plan_or_fail(res, "mission"))
     ctx.plan = concat_plans(m.name, pieces)
     ctx.log.write("plan", plan=ctx.plan.to_dict(), mission_start=ctx.mission_start)

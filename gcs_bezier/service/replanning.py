@@ -16,15 +16,18 @@ import contextlib
 import time
 
 from ..mission import Mission, Obstacle, mission_to_dict, parse_mission
-from ..planner.replan import join, replan, since, still_certified
+from ..planner.replan import join, replan_first, since, still_certified
 from .context import FlightContext
 
 __all__ = ["REPLAN_LEAD", "Replanner", "with_obstacles"]
 
-REPLAN_LEAD = 0.5  # sim s at least between an obstacle's appearance and its switch instant
-REPLAN_WALL = 0.2  # wall s allowed a replan besides what the last one took (a busy machine)
-LEAD_PER_PLAN = 3.0  # and this many times the last replan's duration
+REPLAN_LEAD = 0.2  # sim s at least between an obstacle's appearance and its switch instant
+REPLAN_WALL = 0.05  # wall s allowed a replan besides its expected time (a busy machine)
+LEAD_PER_PLAN = 4.0  # and this many times its expected time: the last replan's, at first the
+#: mission plan's (as long as a replan, or longer)
 POLL = 0.01  # wall s between looks at the mission clock
+RETRIES = 3  # replans tried with a later switch when one finds no certified plan
+RETRY_STEP = 0.1  # sim s later each time
 
 
 class Replanner:
@@ -39,6 +42,7 @@ class Replanner:
         )
         self.last_duration = 0.0  # wall s of the last replan
         self.replans = 0
+        self.switches: list[float] = []  # mission times the stream switched plans at
         self._fed: list[Obstacle] = []
         self._wake = asyncio.Event()
 
@@ -79,7 +83,8 @@ class Replanner:
         now = self._mission_time() or appear
         # the switch must come after every setpoint sampled before the replan is ready,
         # the stream's lag-compensation lead included
-        wall = REPLAN_WALL + LEAD_PER_PLAN * self.last_duration
+        expected = self.last_duration or ctx.plan_seconds
+        wall = REPLAN_WALL + LEAD_PER_PLAN * expected
         lead = max(REPLAN_LEAD, wall * cfg.speed_factor) + ctx.stream.max_lead
         t_switch = now + lead
         mission_plan = since(ctx.plan, ctx.mission_start)
@@ -101,14 +106,19 @@ class Replanner:
             )
             ctx.known_at = now
             return
+        # a failed try, then a switch a little later (a local planner, other directions);
+        # only instants that leave the plan half a second
+        switches = [t_switch + RETRY_STEP * k for k in range(RETRIES + 1)]
+        switches = [t for t in switches if t <= mission_plan.t_end - 0.5]
         result = await asyncio.to_thread(
-            replan,
+            replan_first,
             ctx.mission,
             mission_plan,
-            t_switch,
+            switches,
             tracking_tolerance=ctx.tracking_tolerance,
             known_at=now,
         )
+        t_switch = result.t_switch
         self.last_duration = time.monotonic() - started
         ms = 1000 * self.last_duration
         if result.plan is None:
@@ -130,6 +140,7 @@ class Replanner:
         ctx.plan = full
         ctx.known_at = now
         self.replans += 1
+        self.switches.append(t_switch)
         ctx.log.write(
             "replan",
             None,
