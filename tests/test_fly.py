@@ -208,6 +208,7 @@ def test_missing_drone_clear_error_nothing_armed(tmp_path: Path, capsys: Any) ->
     assert run(main()) == EXIT_NOT_READY
     err = capsys.readouterr().err
     assert "d3" in err and "not ready" in err and "no HEARTBEAT" in err
+    assert "is the autopilot running, and sending to UDP port" in err  # what to check
     # the reason: a heading, then one indented line per drone that is not ready
     lines = err.splitlines()
     start = next(i for i, line in enumerate(lines) if line.startswith("reason:"))

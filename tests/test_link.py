@@ -88,6 +88,23 @@ def test_parse_url(url: str, expected: LinkURL) -> None:
 
 
 @pytest.mark.parametrize(
+    "copied, meant",
+    [
+        ("udpin:127.0.0.1:14540", "udpin://127.0.0.1:14540"),  # what the mock prints for pymavlink
+        ("udp:127.0.0.1:14540", "udpin://127.0.0.1:14540"),  # pymavlink's udp listens
+        ("tcp:127.0.0.1:5760", "tcp://127.0.0.1:5760"),
+        ("udp://:14541", "udpin://0.0.0.0:14541"),  # MAVSDK's listen form
+        ("/dev/ttyUSB0,115200", "serial:///dev/ttyUSB0:115200"),
+    ],
+)
+def test_urls_copied_from_other_tools_get_a_suggestion(copied: str, meant: str) -> None:
+    with pytest.raises(LinkError, match="did you mean") as e:
+        parse_url(copied)
+    assert repr(meant) in str(e.value) and "\n" not in str(e.value)
+    parse_url(meant)  # and the suggestion is a URL that parses
+
+
+@pytest.mark.parametrize(
     "url, words",
     [
         ("http://127.0.0.1:80", "unknown link URL scheme"),

@@ -297,6 +297,21 @@ class DroneLink:
         """Wait for the drone's first HEARTBEAT."""
         await self.wait_until(lambda s: s.heartbeats > 0, timeout, "HEARTBEAT")
 
+    def _silence_hint(self) -> str:
+        """What to check when not one valid frame of the vehicle has arrived."""
+        if self.state.heartbeats or self.conn.stats["rx_msgs"]:
+            return ""
+        url = self.url
+        if url.scheme == "udpin":
+            where = f"sending to UDP port {url.port} here"
+        elif url.scheme == "serial":
+            where = f"on {url.device} at {url.baud} baud"
+        else:
+            where = f"listening at {url.host}:{url.port}"
+        heard = self.conn.stats["rx_bytes"]
+        extra = f"; {heard} bytes came but no valid frame (wrong baud rate or signing key?)"
+        return f" (is the autopilot running, and {where}?{extra if heard else ''})"
+
     def _missing(self, need_origin: bool) -> list[str]:
         s = self.state
         out = []
@@ -321,6 +336,7 @@ class DroneLink:
             if now >= end:
                 raise LinkTimeout(
                     f"{self.url}: not ready after {timeout:g} s: {', '.join(missing)}"
+                    + self._silence_hint()
                 )
             if need_origin and self.state.origin is None and self.state.heartbeats:
                 if now >= next_request:

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 from .errors import LinkError
 
-__all__ = ["LinkURL", "parse_url", "SCHEMES"]
+__all__ = ["LinkURL", "parse_url", "suggest", "SCHEMES"]
 
 SCHEMES = ("udpin", "udpout", "tcp", "serial")
 _ALIASES = {"tcpout": "tcp"}
@@ -53,17 +53,54 @@ def _port(text: str, url: str) -> int:
     return port
 
 
+def suggest(url: str) -> str | None:
+    """This module's form of a URL written as other tools write them, or None: pymavlink's
+    ``udpin:HOST:PORT``, ``udp:HOST:PORT`` (it listens), ``tcp:HOST:PORT`` and
+    ``/dev/ttyUSB0,57600``; MAVSDK's ``udp://:PORT`` and ``udp://HOST:PORT`` (it listens)."""
+    if not isinstance(url, str):
+        return None
+    text = url.strip()
+    if text.startswith("/dev/") or text.upper().startswith("COM"):
+        device, _, baud = text.partition(",")
+        return f"serial://{device}:{baud or DEFAULT_BAUD}"
+    if "://" in text:
+        scheme, rest = text.split("://", 1)
+        if scheme.lower() == "udp":
+            host, _, port = rest.rpartition(":")
+            return f"udpin://{host or '0.0.0.0'}:{port}"
+        return None
+    scheme, sep, rest = text.partition(":")
+    names = {"udpin": "udpin", "udp": "udpin", "udpout": "udpout", "tcp": "tcp"}
+    if sep and scheme.lower() in names and ":" in rest:
+        return f"{names[scheme.lower()]}://{rest}"
+    return None
+
+
+def _hint(url: str) -> str:
+    """'; did you mean ...?' when :func:`suggest` has a form that parses, else ''."""
+    better = suggest(url)
+    if better is None or better == url:
+        return ""
+    try:
+        parse_url(better)
+    except LinkError:
+        return ""
+    return f"; did you mean {better!r}?"
+
+
 def parse_url(url: str) -> LinkURL:
     """Parse a link URL; :class:`LinkError` with a one-line message when it is not usable."""
     if not isinstance(url, str) or "://" not in url:
         raise LinkError(
             f"bad link URL {url!r}: expected SCHEME://..., scheme one of {', '.join(SCHEMES)}"
+            + _hint(url)
         )
     scheme, rest = url.split("://", 1)
     scheme = _ALIASES.get(scheme.lower(), scheme.lower())
     if scheme not in SCHEMES:
         raise LinkError(
             f"unknown link URL scheme {scheme!r} in {url!r} (one of {', '.join(SCHEMES)})"
+            + _hint(url)
         )
     if scheme == "serial":
         device, sep, baud_text = rest.rpartition(":")
