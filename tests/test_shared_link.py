@@ -24,14 +24,19 @@ def _shared_mission(port: int, n: int, url: str) -> Any:
     return parse_mission(data)
 
 
-@pytest.mark.parametrize("flavor", ["px4", "ardupilot"])
-def test_fleet_on_one_link_flies_to_its_goals(flavor: str) -> None:
+@pytest.mark.parametrize(
+    ("flavor", "scheme"), [("px4", "udpin"), ("px4", "udpout"), ("ardupilot", "tcp")]
+)
+def test_fleet_on_one_link_flies_to_its_goals(flavor: str, scheme: str) -> None:
+    """udpin: the vehicles send to the ground's port (a router pushing); udpout: the ground
+    sends to the vehicles' one port (a router that listens); tcp: one server."""
     px4 = flavor == "px4"
 
     async def main() -> None:
         n = 3
-        port = free_port_block(1)
-        url = f"udpin://127.0.0.1:{port}" if px4 else f"tcp://127.0.0.1:{port}"
+        port = free_port_block(2)
+        vehicles_port = port + 1  # where the shared vehicles listen (udpout)
+        url = f"{scheme}://127.0.0.1:{vehicles_port if scheme == 'udpout' else port}"
         mission = _shared_mission(port, n, url)
         speed = SPEED if px4 else 3.0
         async with MockFleet(
@@ -41,6 +46,7 @@ def test_fleet_on_one_link_flies_to_its_goals(flavor: str) -> None:
             shared_link=True,
             speed_factor=speed,
             base_port=port,
+            local_base_port=vehicles_port if scheme == "udpout" else None,
             origin=ORIGIN,
             **FAST,
         ) as fleet:

@@ -3,9 +3,9 @@
 A full (generation 2) collection walks every object the process holds, and the event loop that
 streams setpoints and reads positions stands still meanwhile: measured on a 2-core test
 machine, 13 ms for the ~64,000 objects a ``fly`` process holds after its imports
-(``scripts/bench_gc.py``), but 170-290 ms late in a test session whose heap has grown, as a
-long-running process's may. A drone at 3 m/s covers 0.5-0.9 m in such a stall on stale
-setpoints (five times that on a mock sped up five times). :func:`frozen_heap`
+(``scripts/bench_gc.py``), but 0.10-0.55 s in a full test session whose heap has grown to
+170,000-200,000 objects, as a long-running process's may. A drone at 3 m/s covers 0.3-1.6 m in
+such a stall on stale setpoints (five times that on a mock sped up five times). :func:`frozen_heap`
 moves everything alive into the permanent generation (:func:`gc.freeze`), so that collections
 during the flight walk only what the flight itself allocates; on leaving, the heap is handed
 back to the collector (:func:`gc.unfreeze`). Nothing is collected on entry (that would be the
