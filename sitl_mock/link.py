@@ -494,7 +494,9 @@ class UdpLink(VehicleLink):
 
 
 class TcpLink(VehicleLink):
-    """ArduPilot-SITL-like TCP server; every connected client gets the vehicle's stream."""
+    """ArduPilot-SITL-like TCP server; every connected client gets the vehicle's stream. The
+    server is a :class:`~sitl_mock.shared.SharedTcp` of its own, or ``shared`` with other
+    vehicles (one server for the fleet)."""
 
     kind = "tcp"
 
@@ -513,40 +515,18 @@ class TcpLink(VehicleLink):
         shared: SharedTcp | None = None,
     ) -> None:
         super().__init__(sysid, compid, handler, clock, faults, signing_key, accepted_unsigned)
-        self.shared = shared
+        self.server = shared if shared is not None else SharedTcp(host, port)
         self.host = host
         self.port = port
-        self._server: asyncio.base_events.Server | None = None
-        self._writers: list[asyncio.StreamWriter] = shared.writers if shared else []
-        self._tasks: set[asyncio.Task[None]] = set()
 
     async def start(self) -> None:
         await super().start()
-        if self.shared is not None:
-            await self.shared.join(self)
-            self.port = self.shared.port
-            return
-        self._server = await asyncio.start_server(self._client, self.host, self.port)
-        self.port = self._server.sockets[0].getsockname()[1]
+        await self.server.join(self)
+        self.port = self.server.port
 
     async def close(self) -> None:
         await super().close()
-        if self.shared is not None:
-            await self.shared.leave(self)
-            return
-        if self._server is not None:
-            self._server.close()
-        for w in self._writers:
-            w.close()  # the client tasks see EOF and end by themselves
-        if self._tasks:
-            _, pending = await asyncio.wait(set(self._tasks), timeout=1.0)
-            for t in pending:
-                t.cancel()
-            if pending:
-                await asyncio.wait(pending, timeout=1.0)
-        if self._server is not None:
-            await self._server.wait_closed()
-            self._server = None
+        await self.server.leave(self)
 
     @property
     def url(self) -> str:
@@ -556,33 +536,8 @@ class TcpLink(VehicleLink):
     def pymavlink_url(self) -> str:
         return f"tcp:{self.host}:{self.port}"
 
-    async def _client(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
-        task = asyncio.current_task()
-        if task is not None:
-            self._tasks.add(task)
-        self._writers.append(writer)
-        self.stats.inc("clients")
-        parser = self.make_parser()
-        try:
-            while True:
-                data = await reader.read(65536)
-                if not data:
-                    break
-                self.receive(data, parser, datagram=False)
-        except (ConnectionError, OSError):
-            pass
-        except asyncio.CancelledError:
-            # Ended by close(); returning normally keeps asyncio's server callback quiet.
-            pass
-        finally:
-            if writer in self._writers:
-                self._writers.remove(writer)
-            writer.close()
-            if task is not None:
-                self._tasks.discard(task)
-
     def _write(self, data: bytes) -> None:
-        for w in self._writers:
+        for w in self.server.writers:
             if w.is_closing():
                 continue
             if w.transport.get_write_buffer_size() > _TCP_MAX_BUFFER:

@@ -64,7 +64,7 @@ class SharedUdp:
 
 
 class SharedTcp:
-    """One TCP server on ``host:port`` for several vehicle links: each client gets every
+    """One TCP server on ``host:port`` for one vehicle link or several: each client gets every
     vehicle's stream, and its bytes go to every vehicle (each with its own parser)."""
 
     def __init__(self, host: str = "127.0.0.1", port: int = 0) -> None:
@@ -91,11 +91,13 @@ class SharedTcp:
         server, self._server = self._server, None
         server.close()
         for w in self.writers:
-            w.close()
+            w.close()  # the client tasks see EOF and end by themselves
         if self._tasks:
             _, pending = await asyncio.wait(set(self._tasks), timeout=1.0)
             for t in pending:
                 t.cancel()
+            if pending:
+                await asyncio.wait(pending, timeout=1.0)
         await server.wait_closed()
 
     async def _client(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
