@@ -50,16 +50,18 @@ converted exactly and not by subtracting the offset alone.)
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import NamedTuple, TypeAlias
 
 import numpy as np
 
 __all__ = [
+    "DroneMap",
     "EARTH_RADIUS",
     "FleetFrame",
     "FrameError",
     "Geodetic",
+    "Linearized",
     "PROJECTIONS",
     "geodetic_to_ned",
     "ned_to_geodetic",
@@ -290,3 +292,53 @@ def _ned(value: ArrayLike) -> np.ndarray:
     if p.ndim == 0 or p.shape[-1] != 3:
         raise ValueError(f"NED positions must have shape (..., 3), got {p.shape}")
     return p
+
+
+class Linearized:
+    """An exact point map ``f`` (NED ``(..., 3)`` -> NED) used per point on the receive and
+    setpoint paths, linearised about an anchor: ``f(p) ~= f(a) + J (p - a)``, with ``J`` from
+    central differences of ``f`` (step :attr:`STEP`), and a new anchor whenever ``p`` is more
+    than :attr:`RADIUS` from it.
+
+    Between two of this module's frames ``f`` is a shift, the meridian convergence rotation
+    and curvature terms of order ``|p - a|^2 tan(phi) / R``: within 20 m of the anchor at
+    47 deg latitude, under 0.1 mm (``tests/test_frames.py`` measures it against ``f``). One
+    exact conversion costs about 60 us of numpy on a single point; this one a few, and 50
+    drones at 50 Hz convert 2500 points a second each way.
+    """
+
+    RADIUS = 20.0  # m from the anchor before re-anchoring
+    STEP = 1.0  # m, the central-difference step
+
+    def __init__(self, f: Callable[[np.ndarray], np.ndarray]) -> None:
+        self._f = f
+        self._anchor: np.ndarray | None = None
+        self._value = np.zeros(3)
+        self._jac = np.eye(3)
+
+    def _reanchor(self, p: np.ndarray) -> None:
+        h = self.STEP
+        steps = np.vstack([np.zeros(3), h * np.eye(3), -h * np.eye(3)])
+        out = self._f(p + steps)
+        self._anchor = p
+        self._value = out[0]
+        self._jac = ((out[1:4] - out[4:7]) / (2.0 * h)).T
+
+    def __call__(self, p: ArrayLike) -> np.ndarray:
+        q = np.array(p, dtype=float)
+        d = q - self._anchor if self._anchor is not None else None
+        if d is None or d @ d > self.RADIUS * self.RADIUS or not np.isfinite(d).all():
+            self._reanchor(q)
+            return self._value.copy()
+        return self._value + self._jac @ d
+
+
+class DroneMap:
+    """One drone's local NED <-> the fleet frame, each way :class:`Linearized` about where the
+    drone is (:meth:`FleetFrame.to_fleet` and :meth:`FleetFrame.to_drone_local` point by
+    point)."""
+
+    def __init__(self, frame: FleetFrame, drone_origin: OriginLike, projection: str) -> None:
+        self.frame, self.origin, self.projection = frame, drone_origin, projection
+        self.to_fleet = Linearized(lambda p: frame.to_fleet(p, drone_origin, projection))
+        self.to_local = Linearized(lambda p: frame.to_drone_local(p, drone_origin, projection))

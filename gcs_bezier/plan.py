@@ -6,6 +6,7 @@ absolute seconds from mission start and each segment carries its own control poi
 
 from __future__ import annotations
 
+import bisect
 import json
 import math
 import os
@@ -71,6 +72,8 @@ class Trajectory:
         trajectory holds its end state (position frozen, zero derivatives).
         """
         t = np.asarray(t, dtype=float)
+        if t.ndim == 0:
+            return self._sample_one(float(t), order)
         out = np.zeros(t.shape + (self.dims,))
         starts = np.array([s.t0 for s in self.segments])
         idx = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, len(self.segments) - 1)
@@ -84,6 +87,18 @@ class Trajectory:
         if order:
             out[(t < self.t_start) | (t > self.t_end)] = 0.0
         return out
+
+    def _sample_one(self, t: float, order: int) -> np.ndarray:
+        """:meth:`sample` at one instant (the receive and setpoint paths ask one at a time):
+        the segment by bisection, the point as Bernstein weights times control points (eq. 7)."""
+        segs = self.segments
+        if order and not segs[0].t0 <= t <= segs[-1].t1:
+            return np.zeros(self.dims)
+        k = min(max(bisect.bisect_right([s.t0 for s in segs], t) - 1, 0), len(segs) - 1)
+        seg = segs[k]
+        tau = min(max((t - seg.t0) / seg.duration, 0.0), 1.0)
+        cp = seg.derivative_points(order) if order else seg.control_points
+        return bezier.bernstein(cp.shape[0] - 1, tau) @ cp
 
     def position(self, t: np.ndarray | float) -> np.ndarray:
         return self.sample(t, 0)

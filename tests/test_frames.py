@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 
 from gcs_bezier.frames import (
     EARTH_RADIUS,
+    DroneMap,
     FleetFrame,
     FrameError,
     Geodetic,
@@ -263,3 +264,21 @@ def test_mavlink_units_and_mission_origin() -> None:
     assert "FleetFrame(47.397742" in repr(frame)
     with pytest.raises(FrameError):
         FleetFrame(100.0, 0.0, 0.0)
+
+
+@pytest.mark.parametrize("projection", ["px4", "ardupilot"])
+def test_linearized_drone_map_matches_the_exact_conversion(projection: str) -> None:
+    """A flight's worth of points, 1 km from the fleet origin and wandering 400 m: each way
+    within 0.1 mm of the exact conversion (the map re-anchors every 20 m)."""
+    frame = FleetFrame(47.397742, 8.545594, 488.0)
+    origin = (47.4065, 8.5580, 489.7)  # about 1 km north-east, 1.7 m higher
+    m = DroneMap(frame, origin, projection)
+    rng = np.random.default_rng(7)
+    walk = np.cumsum(rng.normal(0.0, 2.0, (3000, 3)), axis=0)  # 2 m steps, hundreds of metres
+    walk[:, 2] = -np.abs(walk[:, 2]) / 10.0
+    for p in walk[::7]:
+        exact = frame.to_fleet(p, origin, projection)
+        assert np.linalg.norm(m.to_fleet(p) - exact) < 1e-4
+        back = frame.to_drone_local(exact, origin, projection)
+        assert np.linalg.norm(m.to_local(exact) - back) < 1e-4
+    assert np.abs(walk).max() > 100.0  # it did wander far enough to re-anchor many times

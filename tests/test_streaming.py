@@ -563,3 +563,19 @@ def test_switch_to_a_replanned_plan_is_continuous_and_exact() -> None:
         steps = np.linalg.norm(np.diff(pos, axis=0), axis=1)
         k = int(np.argmax(after))  # the first setpoint of the new plan
         assert steps[k - 1] < 1.5 * max(steps[k - 2], steps[k])  # no jump at the switch
+
+
+def test_one_instant_sampled_as_many_are() -> None:
+    """The receive and setpoint paths sample one instant at a time (a fast path): the same
+    values as the vectorized sampling, before, across and after three segments, every order."""
+    rng = np.random.default_rng(11)
+    segs, t0 = [], 0.0
+    for dur in (1.5, 0.7, 2.2):
+        segs.append(BezierSegment(t0, dur, rng.normal(size=(8, 3))))
+        t0 += dur
+    tr = Trajectory("d1", segs)
+    ts = np.concatenate([np.linspace(-1.0, 5.5, 263), [0.0, 1.5, 2.2, 4.4]])
+    for order in (0, 1, 2):
+        many = tr.sample(ts, order)
+        one = np.array([tr.sample(float(t), order) for t in ts])
+        assert np.allclose(one, many, rtol=0.0, atol=1e-12), order

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from ..frames import FleetFrame
+from ..frames import DroneMap, FleetFrame
 from ..link import DroneLink, Flavor
 from .config import Say, Stage
 from .log import FlightLog
@@ -35,7 +35,8 @@ class DroneAgent:
         self.late_since: float | None = None  # monotonic s since its positions are read late
         self.hands_off = False  # it left offboard by itself: never commanded again
         self.arrival_error: float | None = None
-        self._fleet_key: tuple[Any, ...] | None = None  # (position, origin, frame) converted
+        self._fleet_key: Any = None  # the position message converted last
+        self._map: DroneMap | None = None
         self._fleet_pos: np.ndarray | None = None
         self._say = say
         self._log = log
@@ -73,29 +74,24 @@ class DroneAgent:
         """Heard, not lost, not taken over: the service may still command it (hold, land)."""
         return self.link.alive and self.stage is not Stage.LOST and not self.hands_off
 
-    def fleet_position_at(
-        self, frame: FleetFrame, when: float, speed_factor: float = 1.0
-    ) -> np.ndarray | None:
-        """The measured position moved with the measured velocity to local time ``when``
-        (forward or back, at most 0.2 s of wall time): the drones' latest samples were taken
-        at different instants, and a distance between them would be off by speed x that gap
-        (a sample newer than ``when`` is moved back, not compared as it is)."""
-        pos = self.fleet_position(frame)
-        st = self.link.state
-        if pos is None or st.velocity is None or st.position_measured is None:
-            return pos
-        dt = min(max(when - st.position_measured, -0.2), 0.2) * speed_factor
-        return pos + np.asarray(st.velocity, dtype=float) * dt
+    def frame_map(self, frame: FleetFrame) -> DroneMap | None:
+        """Its local NED <-> the fleet frame (linearised where it flies, :class:`DroneMap`);
+        None before its origin is known. Rebuilt when the origin or the frame changes."""
+        if self.origin is None:
+            return None
+        m = self._map
+        if m is None or m.frame is not frame or m.origin is not self.origin:
+            m = self._map = DroneMap(frame, self.origin, self.projection)
+        return m
 
     def fleet_position(self, frame: FleetFrame) -> np.ndarray | None:
         """The measured position in the fleet frame (None before any LOCAL_POSITION_NED),
         converted once per position message: every other drone's sample asks for it."""
         pos = self.link.state.position
-        if pos is None or self.origin is None:
+        m = self.frame_map(frame)
+        if pos is None or m is None:
             return None
-        key = (pos, self.origin, frame)
-        old = self._fleet_key
-        if old is None or any(a is not b for a, b in zip(key, old, strict=True)):
-            self._fleet_key = key
-            self._fleet_pos = frame.to_fleet(pos, self.origin, self.projection)
+        if pos is not self._fleet_key:
+            self._fleet_key = pos
+            self._fleet_pos = m.to_fleet(pos)
         return self._fleet_pos

@@ -17,6 +17,7 @@ from ..plan import min_pair_distance
 from .agent import DroneAgent
 from .config import EXIT_SAFETY, Stage
 from .context import FlightContext
+from .positions import PositionTable
 from .preflight import MIN_POSITION_TIMEOUT, MONITOR_PERIOD, duplicate_id
 
 __all__ = ["OVERLOAD_TIME", "Monitor"]
@@ -32,16 +33,19 @@ class Monitor:
 
     def __init__(self, ctx: FlightContext) -> None:
         self.ctx = ctx
+        self._positions: PositionTable | None = None
 
     # -- the receive path --------------------------------------------------------------------
     def on_position(self, a: DroneAgent) -> None:
         """Every LOCAL_POSITION_NED, where it arrives: tracking against the plan and the
         separation from the others at the instant it was measured."""
+        recorded = self._record(a)
         if a.stage is Stage.FOLLOWING:
             self._measure_tracking(a)
         if self.ctx.monitoring:
             self._check_age(a)
-            self._check_separation(a)
+            if recorded:
+                self._check_separation(a)
 
     def _check_age(self, a: DroneAgent) -> None:
         """Positions read more than :data:`LATE_POSITION` late for longer than
@@ -67,29 +71,37 @@ class Monitor:
                 "overloaded ground: fly fewer drones per ground)"
             )
 
+    def _table(self) -> PositionTable:
+        n = len(self.ctx.agents)
+        if self._positions is None or len(self._positions.measured) != n:
+            self._positions = PositionTable(n)
+        return self._positions
+
+    def _record(self, a: DroneAgent) -> bool:
+        """``a``'s latest sample into the fleet's table; False when it has none yet."""
+        st = a.link.state
+        p = a.fleet_position(self.ctx.fleet_frame)
+        if p is None:
+            return False
+        self._table().update(a.index, p, st.velocity, st.position_measured)
+        return True
+
     def _check_separation(self, a: DroneAgent) -> None:
         """The distance from ``a`` (as it measured itself) to every other drone at that
         instant; below R: a safety violation, the fleet holds, the exit status says so."""
         ctx = self.ctx
-        frame = ctx.fleet_frame
         st = a.link.state
-        p = a.fleet_position(frame)
-        if p is None or st.position_measured is None or len(ctx.agents) < 2:
+        if st.position_measured is None or len(ctx.agents) < 2:
             return
-        others = [b for b in ctx.agents if b is not a]
-        q = [b.fleet_position_at(frame, st.position_measured, ctx.config.speed_factor)
-             for b in others]  # fmt: skip
-        known = [(b, x) for b, x in zip(others, q, strict=True) if x is not None]
-        if not known:
+        near = self._table().nearest(a.index, st.position_measured, ctx.config.speed_factor)
+        if near is None:
             return
-        dist = np.linalg.norm(np.array([x for _b, x in known]) - p, axis=1)
-        k = int(np.argmin(dist))
-        d = float(dist[k])
+        k, d = near
         ctx.min_separation = min(ctx.min_separation, d)
         r = float(ctx.mission.limits.safety_distance)
         if d < r and not ctx.safety_violation:
             ctx.safety_violation = True
-            b = known[k][0]
+            b = ctx.agents[k]
             why = f"safety violation: {a.id} and {b.id} measured {d:.2f} m apart < R = {r:g} m"
             ctx.log.write("safety", a.id, other=b.id, distance=d, safety_distance=r)
             ctx.request_abort(why, EXIT_SAFETY)
@@ -147,12 +159,11 @@ class Monitor:
 
     def _measure_common(self, now: float) -> None:
         ctx = self.ctx
-        common = [
-            a.fleet_position_at(ctx.fleet_frame, now, ctx.config.speed_factor) for a in ctx.agents
-        ]
-        if len(common) > 1 and all(p is not None for p in common):
-            dmin = min_pair_distance(np.asarray(common, dtype=float)[:, None, :])[0][0]
-            ctx.min_separation = min(ctx.min_separation, float(dmin))
+        if len(ctx.agents) < 2 or not all([self._record(a) for a in ctx.agents]):
+            return
+        common = self._table().at(now, ctx.config.speed_factor)
+        dmin = min_pair_distance(common[:, None, :])[0][0]
+        ctx.min_separation = min(ctx.min_separation, float(dmin))
 
     def _drone_fault(self, a: DroneAgent, now: float, stale: float) -> str:
         """Why ``a`` makes the fleet hold now ("" if it does not); its stage says so."""
