@@ -6,12 +6,18 @@ service's own measurement), and the service's own hold at e never called. The bu
 e = 0.6 m for both flavors, PX4's default (on a quiet machine, flown alone: PX4 0.24-0.30 m,
 ArduCopter 0.16-0.23 m). paper_ex1 is planar: flown in its plane at the takeoff altitude,
 its obstacles as cylinders, with e = 0.3 m, and its walkers appear at 5.6 s and 6.8 s: two
-replans in flight, the ground truth outside every obstacle from its replan on. Not flown here:
-swap50 (50 vehicles and the service in one process need more than the one core a test has, at
-any speed that keeps the suite short; measured in docs/benchmarks.md)."""
+replans in flight, the ground truth outside every obstacle from its replan on.
+
+The two small examples start from a grid of vehicles on the ground, so their flights include
+the transition to the mission's start states; the swaps start from vehicles spawned below
+their start positions (swap50's upper layer 3 m inwards of the lower one, which is right
+below it), so that their flights are the mission, not a long transition. swap50 puts 50 mock
+vehicles and the service in one process: it is flown slower than real time (PX4 0.75x,
+ArduCopter, whose model and TCP links cost more, 0.5x), where one core keeps up."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -28,8 +34,10 @@ from sitl_mock import MockFleet, free_port_block, min_separation
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 WIND = {"steady": (1.5, -1.0, 0.0), "gust_sigma": 0.5}  # m/s: a light breeze, gusty
 SPEED = 2.0  # slower than the other flight tests: e is 0.6 m, not their 1.0 m
-#: sim s per wall s for a fleet this large: 16 vehicles and the service share one core
-SPEED_BY_SIZE = {16: 1.0}
+#: sim s per wall s where 2 is too fast for one core: 50 vehicles and the service share one
+SPEED_BY_SIZE = {("swap50", "px4"): 0.75, ("swap50", "ardupilot"): 0.5}
+SPAWN_AT_START = ("swap16", "swap50")
+PULL_IN = 3.0  # m a vehicle is spawned inwards of one already below its start position
 BUDGET = 0.6  # m, the tracking budget e of every flight here
 #: example 1's corridor leaves room for about 0.5 m more on every distance, and its second
 #: replan (walker2) for less: e = 0.3 m (measured on ex1: PX4 0.10 m, ArduCopter 0.15 m)
@@ -85,16 +93,18 @@ def _assert_clear(service: FlightService, fleet: MockFleet, rows: list[Any]) -> 
 
 
 @pytest.mark.parametrize("flavor", ["px4", "ardupilot"])
-@pytest.mark.parametrize("example", ["paper_ex1_two_drones", "paper_ex2_five_drones", "swap16"])
+@pytest.mark.parametrize(
+    "example", ["paper_ex1_two_drones", "paper_ex2_five_drones", "swap16", "swap50"]
+)
 def test_example_flown_in_wind_on_the_fitted_model(example: str, flavor: str) -> None:
     px4 = flavor == "px4"
 
     async def main() -> None:
         n = len(yaml.safe_load((EXAMPLES / f"{example}.yaml").read_text())["drones"])
-        speed = SPEED_BY_SIZE.get(n, SPEED)
+        speed = SPEED_BY_SIZE.get((example, flavor), SPEED)
         port = free_port_block(n, step=1 if px4 else 10)
         mission = _mission(example, flavor, port)
-        spawn = {**FAST, "spawn": "grid:5"}
+        spawn = {**FAST, "spawn": _spawn(mission) if example in SPAWN_AT_START else "grid:5"}
         async with MockFleet(
             n,
             flavor=flavor,
@@ -122,4 +132,17 @@ def test_example_flown_in_wind_on_the_fitted_model(example: str, flavor: str) ->
             if mission.obstacles:
                 _assert_clear(service, fleet, rec.rows)
 
-    run(main(), timeout=240.0)
+    run(main(), timeout=300.0)
+
+
+def _spawn(mission: Any) -> list[tuple[float, float]]:
+    """Each vehicle on the ground below its start position, or :data:`PULL_IN` inwards of it
+    where another vehicle already stands there (a layer above another)."""
+    out: list[tuple[float, float]] = []
+    for d in mission.drones:
+        x, y = (float(c) for c in d.start.position[:2])
+        if any(math.dist((x, y), q) < mission.limits.safety_distance + 1.0 for q in out):
+            r = math.hypot(x, y)
+            x, y = x * (r - PULL_IN) / r, y * (r - PULL_IN) / r
+        out.append((x, y))
+    return out
