@@ -50,6 +50,24 @@ class Basis:
         return np.moveaxis(np.tensordot(b_h, self.F, axes=([-1], [2])), -3, -1)
 
 
+def fit_free_points(
+    basis: Basis, tau: np.ndarray, points: np.ndarray, b_h: np.ndarray
+) -> np.ndarray:
+    """The free control points ``z (N, d, nz)`` whose trajectories pass closest, in least
+    squares, through ``points (N, K, d)`` at the normalised times ``tau (K,)`` in ``[0, 1]``
+    (the whole trajectory's), the boundary terms ``b_h (N, d, 6)`` kept: a warm start from
+    a trajectory the drones already fly (eq. 7 at each sample: Bernstein weights times ``S z +
+    F b_h`` of the segment it falls in)."""
+    m, n = basis.segments, basis.degree
+    seg = np.minimum((tau * m).astype(int), m - 1)
+    w = bezier.bernstein(n, tau * m - seg)  # (K, n + 1)
+    a = np.einsum("kj,kjf->kf", w, basis.S[seg])  # (K, nz)
+    fixed = np.einsum("kj,kjf,idf->ikd", w, basis.F[seg], b_h)  # (N, K, d)
+    rhs = (points - fixed).transpose(1, 0, 2).reshape(len(tau), -1)  # (K, N d)
+    z, *_ = np.linalg.lstsq(a, rhs, rcond=None)
+    return z.T.reshape(points.shape[0], points.shape[2], basis.nz)
+
+
 def make_basis(degree: int, segments: int) -> Basis:
     """Build ``S`` and ``F`` for degree ``n >= 5`` and ``M >= 1`` segments."""
     n, m = degree, segments

@@ -283,8 +283,13 @@ def plan_mission(
     constraints: str | None = None,
     solver: str = "auto",
     tracking_tolerance: float | None = None,
+    initial: Plan | None = None,
 ) -> PlanResult:
     """Plan the whole fleet; certify with the exact checker; say why when it cannot.
+
+    ``initial``: a plan to start the sequential convex programme from (a warm start, e.g.
+    the plan flown, from the replan's switch on), for a fixed duration; default the straight
+    lines.
 
     ``tracking_tolerance`` (e; default the mission's ``limits.tracking_tolerance``, or 0): plan
     and check ``budgeted(mission, e)`` so that drones within e of their plans stay R apart;
@@ -311,6 +316,8 @@ def plan_mission(
     if cfg.duration == "min":
         it, info = _min_time(qp, cfg.max_iterations, cfg.tolerance)
     else:
+        if initial is not None:
+            _warm_start(qp, initial, float(cfg.duration))
         it = qp.solve(
             float(cfg.duration), max_iterations=cfg.max_iterations, tolerance=cfg.tolerance
         )
@@ -345,6 +352,14 @@ def plan_mission(
     plan.stats = stats
     reason = "" if report.ok else "the exact checker rejected the plan: " + report.verdict()
     return PlanResult(plan, report, bool(report.ok), reason, [], stats)
+
+
+def _warm_start(qp: FleetQP, initial: Plan, duration: float) -> None:
+    """Start ``qp`` from ``initial``'s trajectories, sampled a few times per control point."""
+    basis = qp.p.basis
+    tau = np.linspace(0.0, 1.0, 2 * basis.segments * (basis.degree + 1))
+    pts = np.stack([initial.trajectory(i).position(tau * duration) for i in qp.p.ids])
+    qp.warm_start(tau, pts[..., : qp.p.dims], duration)
 
 
 def _finite(x: float) -> float | None:

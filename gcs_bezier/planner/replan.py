@@ -142,7 +142,12 @@ def replan(
     plan in position, velocity and acceleration. ``known_at``: the mission time the world is
     known at (default ``t_switch``; a replan started before its switch knows less)."""
     piece_mission = from_switch(mission, plan, t_switch, states, known_at=known_at)
-    piece = plan_mission(piece_mission, constraints, solver, tracking_tolerance)
+    piece = plan_mission(
+        piece_mission, constraints, solver, tracking_tolerance, initial=since(plan, t_switch)
+    )
+    if not piece.certified:  # the straight lines, where the plan flown led nowhere
+        cold = plan_mission(piece_mission, constraints, solver, tracking_tolerance)
+        piece = cold if cold.certified else piece
     joined = join(plan, piece.plan, t_switch) if piece.certified and piece.plan else None
     return ReplanResult(joined, piece, piece_mission, t_switch)
 

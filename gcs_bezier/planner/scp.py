@@ -31,7 +31,7 @@ import piqp
 import scipy.sparse as sp
 
 from .. import bezier
-from .basis import Basis, cost_matrices, cost_value
+from .basis import Basis, cost_matrices, cost_value, fit_free_points
 from .directions import (
     around_nearest,
     best_directions,
@@ -271,6 +271,16 @@ class FleetQP:
             self.p_blk, np.einsum("fg,iag->fia", self.q_blk, b).reshape(self.n_z, -1)
         )
         return z.reshape(self.n_z, self.p.n_drones, self.p.dims).transpose(1, 2, 0).ravel()
+
+    def warm_start(self, tau: np.ndarray, points: np.ndarray, duration: float) -> None:
+        """Start the next :meth:`solve` from the trajectories closest to ``points (N, K, d)``
+        at normalised times ``tau (K,)`` (:func:`~.basis.fit_free_points`), not from the
+        straight lines: a replan starts from the plan the drones fly, so its first directions
+        come from where they are headed (a straight line from a drone at speed may lead to
+        the wrong side of an obstacle its momentum cannot turn away from)."""
+        z = fit_free_points(self.p.basis, tau, points, self.boundary(duration))
+        self.z = z.ravel()
+        self._start_items(self.control_points(self.z, duration), duration)
 
     # ----------------------------------------------------------------- items and directions
     def _start_items(self, cps: np.ndarray, duration: float) -> None:
