@@ -2,8 +2,13 @@
 
 from __future__ import annotations
 
+import asyncio
 import os
 import tempfile
+from collections.abc import Awaitable, Callable
+from typing import Any
+
+import pytest
 
 # MAVLink signing persists each key's last outgoing timestamp (gcs_bezier/link/signing.py):
 # the tests' keys must not leave files in the user's state directory
@@ -14,3 +19,19 @@ os.environ["GCS_BEZIER_STATE_DIR"] = tempfile.mkdtemp(prefix="gcs-bezier-test-st
 # mock vehicles fly in real time)
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
+
+
+@pytest.fixture
+def until_mission_time() -> Callable[[Any, asyncio.Task[Any], float], Awaitable[None]]:
+    """``await until_mission_time(service, flight, t)``: wait until ``service``'s mission clock
+    (flying as the task ``flight``) reaches mission time ``t``; the flight ending first fails
+    the test with its result."""
+
+    async def wait(service: Any, flight: asyncio.Task[Any], t: float) -> None:
+        while (now := service.stream.mission_time() if service.stream else None) is None or (
+            now - service.mission_start < t
+        ):
+            assert not flight.done(), flight.result()
+            await asyncio.sleep(0.005)
+
+    return wait

@@ -90,27 +90,45 @@ def test_an_obstacle_that_appears_is_replanned_for_in_flight(tmp_path: Path) -> 
 
 
 def test_no_certified_replan_holds_the_fleet(tmp_path: Path) -> None:
-    """The sphere appears over d1's goal: no plan can be certified any more, so the fleet holds
-    where it is (exit 4, the reason says so) and nobody flies into the sphere."""
+    """The sphere appears over d1's goal: no replan can be certified any more, so the fleet
+    brakes on a certified braking plan (logged, said), stops short of the sphere, R apart, and
+    then holds there (exit 4: an abort, not an arrival; the reason says so)."""
 
     async def main() -> None:
         n = 3
         port = free_port_block(n)
         mission, center, _ = _with_balloon(port, n, None)
+        lines: list[str] = []
         async with MockFleet(n, speed_factor=SPEED, base_port=port, origin=ORIGIN, **FAST) as fleet:
-            rec = fleet.record(rate=50)
-            result = await FlightService(mission, config(), say=lambda s: None).run()
+            rec = fleet.record(rate=25)
+            result = await FlightService(mission, config(log_dir=tmp_path), say=lines.append).run()
             rec.close()
             assert result.status == EXIT_ABORTED, result.reason
             assert "balloon appeared" in result.reason and "no certified replan" in result.reason
+            assert "braked (certified): every drone at rest" in result.reason, result.reason
+            assert any("braking, certified" in line and "stopping by" in line for line in lines)
             assert all(v.armed and v.mode == "AUTO.LOITER" for v in fleet.vehicles)
             for row in rec.rows:
                 assert math.dist((row.north, row.east, row.down), center) >= RADIUS
+            assert min_separation(rec.rows, n) >= mission.limits.safety_distance
+        logged = [x for x in read_log(tmp_path / "flight.jsonl") if x["kind"] == "braking"]
+        assert len(logged) == 1 and logged[0]["ok"], logged
+        brake = logged[0]
+        assert APPEAR < brake["t_switch"] < brake["t_stop"]
+        final = {row.sysid: row for row in rec.rows}  # the ground truth at the end: stopped
+        for i, dr in enumerate(mission.drones):
+            row, stop = final[i + 1], brake["stops"][dr.id]
+            assert math.dist((row.north, row.east, row.down), stop) < 0.5, (dr.id, stop)
+            assert math.hypot(row.vn, row.ve, row.vd) < 0.2, dr.id
+        d1 = mission.drones[0]  # short of its goal: it did not arrive
+        assert math.dist(brake["stops"][d1.id], d1.goal.position) > RADIUS + 1.0
 
     run(main(), timeout=60.0)
 
 
-def test_an_obstacle_from_the_live_feed_is_replanned_for(tmp_path: Path) -> None:
+def test_an_obstacle_from_the_live_feed_is_replanned_for(
+    tmp_path: Path, until_mission_time: Any
+) -> None:
     """The same sphere sent over the live feed (UDP JSON, ``fly --obstacle-feed``) at t = 1.5 s,
     after a datagram that is not JSON: the junk is refused and said, the sphere is replanned
     for, the ground truth stays out of it, the fleet arrives."""
@@ -129,11 +147,7 @@ def test_an_obstacle_from_the_live_feed_is_replanned_for(tmp_path: Path) -> None
             cfg = config(obstacle_feed=f"127.0.0.1:{feed}")
             service = FlightService(mission, cfg, say=lines.append)
             flight = asyncio.create_task(service.run())
-            while (t := service.stream.mission_time() if service.stream else None) is None or (
-                t - service.mission_start < APPEAR
-            ):
-                assert not flight.done(), flight.result()
-                await asyncio.sleep(0.005)
+            await until_mission_time(service, flight, APPEAR)
             update = {
                 "id": "balloon",
                 "type": "sphere",

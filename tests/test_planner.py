@@ -11,7 +11,7 @@ import pytest
 from gcs_bezier import bezier
 from gcs_bezier.checker import check_plan
 from gcs_bezier.mission import load_mission, parse_mission
-from gcs_bezier.planner.basis import cost_matrices, cost_value, make_basis
+from gcs_bezier.planner.basis import cost_matrices, cost_value, fit_free_points, make_basis
 from gcs_bezier.planner.directions import initial_directions, min_norm_directions, support
 from gcs_bezier.planner.fleet import build_problem, plan_mission
 from gcs_bezier.planner.pieces import make_library
@@ -323,3 +323,27 @@ def test_min_time_with_moving_start_and_several_segments():
     assert "closed_form_duration" not in result.stats
     assert_safe(result.plan, m)
     np.testing.assert_allclose(result.plan.trajectory("a").velocity(0.0), [1, 0, 0], atol=1e-9)
+
+
+def test_fit_free_points_recovers_a_trajectory_of_the_basis() -> None:
+    """The warm start's least-squares fit (planner/basis.fit_free_points) against its
+    definition: points sampled from any trajectory of the basis (free points z, boundary
+    terms b_h) give back that z."""
+    rng = np.random.default_rng(5)
+    for degree, segments in ((5, 1), (6, 2), (8, 3)):
+        basis = make_basis(degree, segments)
+        z = rng.normal(size=(2, 3, basis.nz))
+        b_h = rng.normal(size=(2, 3, 6))
+        cps = basis.control_points(z, b_h)  # (2, M, n + 1, 3)
+        tau = np.linspace(0.0, 1.0, 4 * segments * (degree + 1))
+        seg = np.minimum((tau * segments).astype(int), segments - 1)
+        pts = np.stack(
+            [
+                [
+                    bezier.evaluate(cps[i, s], t * segments - s)
+                    for s, t in zip(seg, tau, strict=True)
+                ]
+                for i in range(2)
+            ]
+        )
+        assert np.allclose(fit_free_points(basis, tau, pts, b_h), z, atol=1e-8)

@@ -1,11 +1,16 @@
 """Replanning from a switch instant (gcs_bezier.planner.replan), on the paper's example 1:
 obstacles that appear at 5.6 s and 6.8 s while the drones fly. The joined trajectory is C2 at
 each switch, unchanged before it, and the part after it is certified by the exact checker
-against the world known then, where the plan made before the obstacles appeared is not."""
+against the world known then, where the plan made before the obstacles appeared is not. The
+braking fallback (gcs_bezier.planner.braking): from a switch instant every drone brakes on one
+Bézier piece, C2 with its plan, within v_max/a_max, at rest where it stops, holding there; the
+joined plan is certified by the exact checker, and refused when a drone would stop in an
+obstacle."""
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -14,11 +19,26 @@ import yaml
 from gcs_bezier import bezier
 from gcs_bezier.checker import check_plan
 from gcs_bezier.mission import Mission, State, mission_to_dict, parse_mission
-from gcs_bezier.plan import Plan
+from gcs_bezier.plan import BezierSegment, Plan
+from gcs_bezier.planner.braking import (
+    MIN_BRAKE,
+    BrakingResult,
+    braking_duration,
+    braking_piece,
+    braking_plan,
+)
 from gcs_bezier.planner.fleet import plan_mission
-from gcs_bezier.planner.replan import replan, since, still_certified, until, world_at
+from gcs_bezier.planner.replan import (
+    from_switch,
+    replan,
+    since,
+    still_certified,
+    until,
+    world_at,
+)
 
 EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "paper_ex1_two_drones.yaml"
+T_SWITCH = 3.0  # s: mid-flight, both drones moving and accelerating
 
 
 @pytest.fixture(scope="module")
@@ -83,6 +103,30 @@ def test_the_replan_is_certified_where_the_old_plan_is_not(mission: Mission, fir
         assert np.allclose(tr.position(tr.t_end), d.goal.position, atol=1e-6)
 
 
+def test_a_warm_start_from_the_plan_flown_finds_replans_the_straight_lines_miss(
+    mission: Mission,
+) -> None:
+    """Example 1's second replan (walker2 known at 6.8 s) over a range of switch instants: the
+    SCP started from the plan flown is certified at more of them than started from the
+    straight lines, and every plan it gives passes the exact checker."""
+    e = 0.3  # as flown (tests/test_fly_examples.py)
+    at_start = plan_mission(world_at(mission, 0.0), tracking_tolerance=e).plan
+    assert at_start is not None
+    flown = replan(mission, at_start, 5.8, tracking_tolerance=e, known_at=5.6).plan
+    assert flown is not None
+    warm = cold = 0
+    for t_s in np.arange(6.85, 7.75, 0.05):
+        world = from_switch(mission, flown, float(t_s), known_at=6.8)
+        w = plan_mission(world, tracking_tolerance=e, initial=since(flown, float(t_s)))
+        c = plan_mission(world, tracking_tolerance=e)
+        for r in (w, c):
+            if r.certified:
+                assert check_plan(r.plan, world, tracking_tolerance=e).ok
+        warm += w.certified
+        cold += c.certified
+    assert warm > cold, (warm, cold)  # measured: 16 and 11 of 18
+
+
 def test_a_drone_off_its_plan_replans_from_its_measured_state(
     mission: Mission, first: Plan
 ) -> None:
@@ -128,3 +172,144 @@ def test_a_plan_out_of_the_way_of_what_appears_stays_certified(
     far = parse_mission(data)
     assert [o.id for o in world_at(far, 5.6).obstacles] == ["pillar", "disc", "far"]
     assert still_certified(far, first, 5.6)
+
+
+# -- braking ------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def braked(mission: Mission, first: Plan) -> BrakingResult:
+    b = braking_plan(first, mission, T_SWITCH, tracking_tolerance=0.1, t_end=first.t_end)
+    assert b.plan is not None, b.reason
+    return b
+
+
+def _piece(plan: Plan, drone: str, t: float) -> BezierSegment:  # the segment starting at t
+    return next(s for s in plan.trajectory(drone).segments if abs(s.t0 - t) < 1e-12)
+
+
+def test_braking_joins_the_plan_c2_and_leaves_the_past_alone(
+    first: Plan, braked: BrakingResult
+) -> None:
+    plan = braked.plan
+    assert plan is not None
+    ts = np.linspace(0.0, T_SWITCH, 31)
+    for old in first.trajectories:
+        assert np.allclose(old.position(ts), plan.trajectory(old.id).position(ts), atol=1e-12)
+        assert np.linalg.norm(old.velocity(T_SWITCH)) > 0.5  # really moving: braking to do
+        seg = _piece(plan, old.id, T_SWITCH)
+        for order, f in ((0, old.position), (1, old.velocity), (2, old.acceleration)):
+            cp = seg.derivative_points(order) if order else seg.control_points
+            assert np.allclose(bezier.evaluate(cp, 0.0), f(T_SWITCH), atol=1e-9), (old.id, order)
+
+
+def test_braking_ends_at_rest_and_holds(first: Plan, braked: BrakingResult) -> None:
+    plan = braked.plan
+    assert plan is not None and plan.t_end == pytest.approx(first.t_end)
+    for stop in braked.stops:
+        tr = plan.trajectory(stop.drone)
+        assert T_SWITCH + MIN_BRAKE <= stop.t_stop < first.t_end
+        ts = np.linspace(stop.t_stop, tr.t_end, 50)
+        assert np.allclose(tr.position(ts), stop.position, atol=1e-9)
+        assert np.allclose(tr.velocity(ts), 0.0, atol=1e-9)
+        assert np.allclose(tr.acceleration(ts), 0.0, atol=1e-9)
+        seg = _piece(plan, stop.drone, T_SWITCH)
+        assert seg.t1 == pytest.approx(stop.t_stop)
+        assert np.allclose(seg.derivative_points(1)[-1], 0.0, atol=1e-9)
+        assert np.allclose(seg.derivative_points(2)[-1], 0.0, atol=1e-9)
+    assert braked.t_stop == max(s.t_stop for s in braked.stops)
+
+
+def test_braking_stays_within_the_limits_sampled_densely(
+    mission: Mission, braked: BrakingResult
+) -> None:
+    plan = braked.plan
+    assert plan is not None
+    ts = np.linspace(T_SWITCH, plan.t_end, 20001)
+    v_max, a_max = np.asarray(mission.limits.v_max), np.asarray(mission.limits.a_max)
+    worst_a = 0.0
+    for tr in plan.trajectories:
+        assert np.all(np.abs(tr.velocity(ts)) <= v_max * (1 + 1e-9)), tr.id
+        acc = np.abs(tr.acceleration(ts))
+        assert np.all(acc <= a_max * (1 + 1e-9)), tr.id
+        worst_a = max(worst_a, float((acc / a_max).max()))
+    assert worst_a > 0.5  # the shortest duration uses the acceleration it is allowed
+
+
+def test_braking_is_the_shortest_within_the_hull_bounds() -> None:
+    rng = np.random.default_rng(7)
+    v_max, a_max = np.array([3.0, 2.0, 1.0]), np.array([3.0, 3.0, 2.0])
+    for _ in range(200):
+        v0 = rng.uniform(-1, 1, 3) * v_max * 0.8
+        a0 = rng.uniform(-1, 1, 3) * a_max
+        for n in (5, 8):
+            t = braking_duration(v0, a0, v_max, a_max, n)
+            if t is None:
+                continue
+            state = (np.zeros(3), v0, a0)
+            assert _hull_ok(braking_piece(state, t, n), t, v_max, a_max)
+            if t > MIN_BRAKE * 1.01:
+                assert not _hull_ok(braking_piece(state, 0.99 * t, n), 0.99 * t, v_max, a_max)
+    # at nearly v_max and accelerating on: no duration at degree 5
+    assert braking_duration(np.array([2.95]), np.array([3.0]), [3.0], [3.0], 5) is None
+    assert braking_duration(np.array([0.0]), np.array([0.0]), [3.0], [3.0], 5) == MIN_BRAKE
+
+
+def _hull_ok(cp: np.ndarray, t: float, v_max: Any, a_max: Any) -> bool:
+    """Every velocity and acceleration control point (eq. 21) within the limits."""
+    v, a = bezier.derivative(cp, 1, t), bezier.derivative(cp, 2, t)
+    v_max, a_max = np.asarray(v_max) * (1 + 1e-9), np.asarray(a_max) * (1 + 1e-9)
+    return bool(np.all(np.abs(v) <= v_max) and np.all(np.abs(a) <= a_max))
+
+
+def test_braking_is_certified_by_the_exact_checker(
+    mission: Mission, first: Plan, braked: BrakingResult
+) -> None:
+    assert braked.report is not None and braked.report.ok
+    assert braked.plan is not None and braked.plan.certified is not None
+    assert braked.plan.certified.separation == pytest.approx(2.0 + 2 * 0.1)
+    # independently: the whole joined plan from t = 0, against the mission known at 0 with
+    # every drone's goal its stop, at rest
+    data = mission_to_dict(world_at(mission, 0.0))
+    where = {s.drone: s.position for s in braked.stops}
+    for d in data["drones"]:
+        d["goal"] = {"position": [float(x) for x in where[d["id"]]]}
+    report = check_plan(braked.plan, parse_mission(data), tracking_tolerance=0.1)
+    assert report.ok, report.table()
+    assert not check_plan(first, parse_mission(data)).ok  # the old plan does not stop there
+
+
+def test_braking_into_an_obstacle_is_refused(mission: Mission, first: Plan) -> None:
+    free = braking_plan(first, mission, T_SWITCH, tracking_tolerance=0.1)
+    assert free.plan is not None
+    stop = next(s for s in free.stops if s.drone == "d1")
+    data = mission_to_dict(mission)
+    rock = {"id": "rock", "type": "sphere", "center": [float(x) for x in stop.position]}
+    data["obstacles"].append(rock | {"radius": 0.5, "appear_at": T_SWITCH - 1.0})
+    rocky = parse_mission(data)
+    b = braking_plan(first, rocky, T_SWITCH, tracking_tolerance=0.1, known_at=T_SWITCH - 0.5)
+    assert b.plan is None and b.report is not None and not b.report.ok
+    assert "obstacle" in b.reason
+    assert any(p.b == "rock" and p.a == "d1" and not p.ok for p in b.report.pairs)
+    # known before the rock appeared: it is not in the world yet, and braking is certified
+    b = braking_plan(first, rocky, T_SWITCH, tracking_tolerance=0.1, known_at=T_SWITCH - 1.5)
+    assert b.plan is not None, b.reason
+
+
+def test_braking_from_a_measured_state(mission: Mission, first: Plan) -> None:
+    p = first.trajectory("d2").position(T_SWITCH) + np.array([0.3, 0.0])
+    state = (p, np.array([1.0, -0.5]), np.array([0.5, 0.0]))
+    b = braking_plan(first, mission, T_SWITCH, tracking_tolerance=0.1, states={"d2": state})
+    assert b.plan is not None, b.reason
+    seg = _piece(b.plan, "d2", T_SWITCH)
+    for order, want in enumerate(state):
+        cp = seg.derivative_points(order) if order else seg.control_points
+        assert np.allclose(bezier.evaluate(cp, 0.0), want, atol=1e-9)
+    # near v_max, accelerating on: none at the plan's degree 6, a higher degree brakes it
+    near = (p, np.array([2.95, 0.0]), np.array([0.2, 0.0]))
+    assert braking_duration(near[1], near[2], [3.0, 3.0], [3.0, 3.0], 6) is None
+    b = braking_plan(first, mission, T_SWITCH, tracking_tolerance=0.1, states={"d2": near})
+    assert b.plan is not None, b.reason
+    seg = _piece(b.plan, "d2", T_SWITCH)
+    assert seg.degree > 6 and _hull_ok(seg.control_points, seg.duration, [3.0, 3.0], [3.0, 3.0])
+    fast = (p, np.array([2.99, 0.0]), np.array([3.0, 0.0]))  # at v_max, accelerating hard
+    b = braking_plan(first, mission, T_SWITCH, tracking_tolerance=0.1, states={"d2": fast})
+    assert b.plan is None and "no braking duration" in b.reason and not b.stops

@@ -5,8 +5,13 @@ flown, certified by the exact checker with R + 2e against the world known then),
 event loop, and the setpoint stream switches to the joined plan exactly at that instant;
 unless the plan flown, checked against that world, is still certified (an obstacle out of
 everyone's way): then it is kept.
-A replan that finds no certified plan, or is not ready before its switch instant, holds the
-fleet: the plan flown is not certified against the world any more.
+A replan that finds no certified plan, or is not ready before its switch instant, falls back
+to braking (:func:`~gcs_bezier.planner.braking.braking_plan`): from the earliest switch instant
+the same lead allows, every drone stops within v_max/a_max and holds, certified by the exact
+checker against the world known then; the stream switches to it, and once every drone is at
+rest in it the fleet holds (the flight ends as an abort, not an arrival). Braking that is not
+certified either (or not ready in time) holds the fleet at once, as the plan flown is not
+certified against the world any more.
 """
 
 from __future__ import annotations
@@ -14,8 +19,11 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import time
+from typing import Any
 
 from ..mission import Mission, Obstacle, mission_to_dict, parse_mission
+from ..plan import Plan
+from ..planner.braking import braking_plan
 from ..planner.replan import join, replan_first, since, still_certified
 from .context import FlightContext
 
@@ -28,6 +36,8 @@ LEAD_PER_PLAN = 4.0  # and this many times its expected time: the last replan's,
 POLL = 0.01  # wall s between looks at the mission clock
 RETRIES = 3  # replans tried with a later switch when one finds no certified plan
 RETRY_STEP = 0.1  # sim s later each time
+BRAKE_SETTLE = 0.3  # sim s after the last drone is at rest in the braking plan: then hold
+BRAKE_HOLD = 2.0  # sim s the braking plan holds the stops after that (the stream runs on)
 
 
 class Replanner:
@@ -41,6 +51,8 @@ class Replanner:
             {float(o.appear_at) for o in ctx.mission.obstacles if o.appear_at > 0.0}
         )
         self.last_duration = 0.0  # wall s of the last replan
+        self.check_duration = 0.0  # wall s of the last exact check (a braking plan's guess)
+        self.braked = False  # the stream switched to a braking plan
         self.replans = 0
         self.switches: list[float] = []  # mission times the stream switched plans at
         self._fed: list[Obstacle] = []
@@ -77,26 +89,28 @@ class Replanner:
                 async with asyncio.timeout(POLL):
                     await self._wake.wait()
 
-    async def _replan(self, names: str, appear: float) -> None:
-        ctx, cfg = self.ctx, self.ctx.config
-        assert ctx.plan is not None and ctx.stream is not None
-        now = self._mission_time() or appear
-        # the switch must come after every setpoint sampled before the replan is ready,
-        # the stream's lag-compensation lead included
-        expected = self.last_duration or ctx.plan_seconds
+    def _lead(self, expected: float) -> float:
+        """Sim s from now to a switch instant for a computation expected to take ``expected``
+        wall s: after every setpoint sampled before it is ready, the stream's lag-compensation
+        lead included."""
+        ctx = self.ctx
+        assert ctx.stream is not None
         wall = REPLAN_WALL + LEAD_PER_PLAN * expected
-        lead = max(REPLAN_LEAD, wall * cfg.speed_factor) + ctx.stream.max_lead
-        t_switch = now + lead
-        mission_plan = since(ctx.plan, ctx.mission_start)
-        if t_switch > mission_plan.t_end - 0.5:
-            ctx.say(f"{names} appeared at t = {appear:.2f} s, after the plan's end: not replanned")
-            return
-        started = time.monotonic()
+        return max(REPLAN_LEAD, wall * ctx.config.speed_factor) + ctx.stream.max_lead
+
+    async def _kept(
+        self, names: str, appear: float, now: float, t_switch: float, mission_plan: Plan
+    ) -> bool:
+        """Whether the plan flown stays certified against the world known ``now`` from
+        ``t_switch`` on (then it is kept, and said); times the exact check either way."""
+        ctx, started = self.ctx, time.monotonic()
         e = ctx.tracking_tolerance
-        if await asyncio.to_thread(
+        kept = await asyncio.to_thread(
             still_certified, ctx.mission, mission_plan, t_switch, known_at=now, tracking_tolerance=e
-        ):
-            ms = 1000 * (time.monotonic() - started)
+        )
+        self.check_duration = time.monotonic() - started
+        if kept:
+            ms = 1000 * self.check_duration
             ctx.log.write(
                 "replan", None, appeared=names, t_switch=t_switch, ok=True, kept=True, ms=ms
             )
@@ -105,6 +119,19 @@ class Replanner:
                 f"(checked in {ms:.0f} ms), not replanned"
             )
             ctx.known_at = now
+        return kept
+
+    async def _replan(self, names: str, appear: float) -> None:
+        ctx = self.ctx
+        assert ctx.plan is not None and ctx.stream is not None
+        now = self._mission_time() or appear
+        t_switch = now + self._lead(self.last_duration or ctx.plan_seconds)
+        mission_plan = since(ctx.plan, ctx.mission_start)
+        if t_switch > mission_plan.t_end - 0.5:
+            ctx.say(f"{names} appeared at t = {appear:.2f} s, after the plan's end: not replanned")
+            return
+        started = time.monotonic()
+        if await self._kept(names, appear, now, t_switch, mission_plan):
             return
         # a failed try, then a switch a little later (a local planner, other directions);
         # only instants that leave the plan half a second
@@ -121,40 +148,102 @@ class Replanner:
         t_switch = result.t_switch
         self.last_duration = time.monotonic() - started
         ms = 1000 * self.last_duration
+        head = f"{names} appeared at t = {appear:.2f} s"
         if result.plan is None:
             why = result.piece.reason or "no certified plan"
             ctx.log.write("replan", None, appeared=names, t_switch=t_switch, ok=False, why=why)
-            ctx.request_abort(
-                f"{names} appeared at t = {appear:.2f} s: no certified replan ({why})"
-            )
+            await self._brake(names, f"{head}: no certified replan ({why})")
             return
         tail = since(result.plan, t_switch)
         full = join(ctx.plan, tail, ctx.mission_start + t_switch)
         if not ctx.stream.switch(full, ctx.mission_start + t_switch):
             ctx.log.write("replan", None, appeared=names, t_switch=t_switch, ok=False, ms=ms)
-            ctx.request_abort(
-                f"{names} appeared at t = {appear:.2f} s: the replan took {ms:.0f} ms, past its "
-                f"switch at t = {t_switch:.2f} s"
-            )
+            late = f"the replan took {ms:.0f} ms, past its switch at t = {t_switch:.2f} s"
+            await self._brake(names, f"{head}: no certified replan in time ({late})")
             return
-        ctx.plan = full
-        ctx.known_at = now
         self.replans += 1
-        self.switches.append(t_switch)
-        ctx.log.write(
-            "replan",
-            None,
-            appeared=names,
-            t_switch=t_switch,
-            ok=True,
-            ms=ms,
-            plan=full.to_dict(),
-            mission_start=ctx.mission_start,
-        )
+        self._switched("replan", full, names, now, t_switch, ms)
         ctx.say(
             f"replanned: {names} appeared at t = {appear:.2f} s; certified in {ms:.0f} ms, "
             f"switched at t = {t_switch:.2f} s"
         )
+
+    def _switched(
+        self,
+        kind: str,
+        full: Plan,
+        names: str,
+        now: float,
+        t_switch: float,
+        ms: float,
+        **extra: Any,
+    ) -> None:
+        """The stream switched to ``full`` at ``t_switch`` (mission time): it is the plan now,
+        the world known at ``now``; logged as ``kind`` with the plan, for the report."""
+        ctx = self.ctx
+        ctx.plan, ctx.known_at = full, now
+        self.switches.append(t_switch)
+        ctx.log.write(
+            kind,
+            None,
+            appeared=names,
+            t_switch=t_switch,
+            known_at=now,
+            ok=True,
+            ms=ms,
+            plan=full.to_dict(),
+            mission_start=ctx.mission_start,
+            **extra,
+        )
+
+    async def _brake(self, names: str, head: str) -> None:
+        """No certified replan in time (``head`` says why): switch to a certified braking plan
+        at the earliest switch instant and hold once every drone is at rest in it; without
+        one (not certified, past the plan's end, or too late for its switch), hold now."""
+        ctx = self.ctx
+        assert ctx.plan is not None and ctx.stream is not None
+        now = self._mission_time() or 0.0
+        mission_plan = since(ctx.plan, ctx.mission_start)
+        t_switch = now + self._lead(self.check_duration)
+        if t_switch >= mission_plan.t_end:
+            ctx.log.write("braking", None, appeared=names, t_switch=t_switch, ok=False)
+            ctx.request_abort(f"{head}; no braking either: t = {t_switch:.2f} s is past the plan")
+            return
+        started = time.monotonic()
+        result = await asyncio.to_thread(
+            braking_plan,
+            mission_plan,
+            ctx.mission,
+            t_switch,
+            tracking_tolerance=ctx.tracking_tolerance,
+            known_at=now,
+            hold=BRAKE_SETTLE + BRAKE_HOLD,
+        )
+        ms = 1000 * (time.monotonic() - started)
+        at = ctx.mission_start + t_switch
+        full = None if result.plan is None else join(ctx.plan, since(result.plan, t_switch), at)
+        if full is None or not ctx.stream.switch(full, at):
+            why = result.reason or f"ready after {ms:.0f} ms, past its switch t = {t_switch:.2f} s"
+            ctx.log.write("braking", None, appeared=names, t_switch=t_switch, ok=False, why=why)
+            what = "not certified" if full is None else "not in time"
+            ctx.request_abort(f"{head}; braking {what} either ({why})")
+            return
+        self.braked = True
+        stops = {s.drone: [float(x) for x in s.position] for s in result.stops}
+        self._switched("braking", full, names, now, t_switch, ms, t_stop=result.t_stop, stops=stops)
+        ctx.say(
+            f"{head}: braking, certified in {ms:.0f} ms, switched at t = {t_switch:.2f} s, "
+            f"stopping by t = {result.t_stop:.2f} s"
+        )
+        await self._hold_at_rest(head, result.t_stop)
+
+    async def _hold_at_rest(self, head: str, t_stop: float) -> None:
+        """Once every drone is at rest in the braking plan (``t_stop``, and ``BRAKE_SETTLE``
+        more), the fleet holds: the flight ends as an abort, never as an arrival."""
+        ctx = self.ctx
+        while not ctx.aborted and (self._mission_time() or 0.0) < t_stop + BRAKE_SETTLE:
+            await ctx.sleep_sim(POLL * ctx.config.speed_factor)
+        ctx.request_abort(f"{head}; braked (certified): every drone at rest by t = {t_stop:.2f} s")
 
 
 def with_obstacles(mission: Mission, obstacles: list[Obstacle]) -> Mission:
