@@ -283,7 +283,9 @@ class FlightService:
     ) -> None:
         """SetpointStream callback: fleet frame -> the drone's local NED, one setpoint."""
         a = self.ctx.agent(drone)
-        local = self.ctx.fleet_frame.to_drone_local(pos, a.origin, a.projection)
+        m = a.frame_map(self.ctx.fleet_frame)
+        assert m is not None  # streamed only to drones whose origin is known
+        local = m.to_local(pos)
         a.link.send_setpoint_local_ned(a.link.boot_ms(), local, vel, acc)
         self.ctx.log.write("setpoint", drone, t_plan=t, fleet=pos, local=local, vel=vel, acc=acc)
 
