@@ -258,6 +258,27 @@ def _add_fly_parser(sub: Any) -> None:
         "(scripts/send_obstacle.py sends one; see docs/operations.md)",
     )
     f.add_argument(
+        "--no-traffic",
+        action="store_true",
+        help="do not take ADSB_VEHICLE reports and MAVLink vehicles that are not the "
+        "mission's, heard on the links, as moving obstacles (taken by default)",
+    )
+    f.add_argument(
+        "--traffic-radius",
+        type=_positive_float,
+        default=10.0,
+        metavar="M",
+        help="keep-out radius of an ADS-B intruder, m (default: %(default)s)",
+    )
+    f.add_argument(
+        "--traffic-drone-radius",
+        type=_positive_float,
+        default=2.0,
+        metavar="M",
+        help="keep-out radius of a MAVLink vehicle that is not the mission's, m "
+        "(default: %(default)s)",
+    )
+    f.add_argument(
         "--speed-factor",
         type=_positive_float,
         default=1.0,
@@ -358,6 +379,9 @@ def cmd_fly(args: argparse.Namespace) -> int:
         clamp_limits=args.clamp_limits,
         level_ground=args.level_ground,
         obstacle_feed=args.obstacle_feed,
+        traffic=not args.no_traffic,
+        traffic_radius=args.traffic_radius,
+        traffic_drone_radius=args.traffic_drone_radius,
     )
     try:
         result = asyncio.run(fly_mission(mission, config, handle_signals=True, status=True))

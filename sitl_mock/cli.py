@@ -13,6 +13,7 @@ from collections.abc import Sequence
 from .faults import FaultError
 from .fleet import DEFAULT_ORIGIN, MODELS, FleetError, MockFleet
 from .signing import SigningError, read_signing_key_file
+from .traffic import Intruder, parse_intruder
 
 __all__ = ["main", "build_parser"]
 
@@ -81,6 +82,13 @@ def _wind(text: str) -> dict:
     if gust < 0:
         raise argparse.ArgumentTypeError(f"bad wind {text!r}: gusts must be >= 0")
     return {"steady": steady, "gust_sigma": (gust, gust, gust / 2.0)}
+
+
+def _intruder(text: str) -> Intruder:
+    try:
+        return parse_intruder(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from e
 
 
 def _port(text: str) -> int:
@@ -177,6 +185,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="MAVLink 2 signing key shared by all vehicles: 32 raw bytes, 64 hex digits or a "
         "passphrase (SHA-256 of it); unsigned or badly signed messages are then dropped",
     )
+    p.add_argument(
+        "--adsb-intruder",
+        type=_intruder,
+        action="append",
+        default=[],
+        metavar="ICAO:N,E,D:VN,VE,VD[:T]",
+        help="an aircraft every vehicle reports with ADSB_VEHICLE at 2 Hz: hex ICAO address, "
+        "at N,E,D m (fleet NED) at sim time T (default 0) flying VN,VE,VD m/s (repeatable)",
+    )
     return p
 
 
@@ -237,6 +254,7 @@ def _fleet_kwargs(args: argparse.Namespace) -> dict:
         clock_rate=args.clock_rate,
         wind=args.wind,
         noise=True if args.noise else None,
+        intruders=args.adsb_intruder,
     )
 
 

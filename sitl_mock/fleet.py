@@ -25,6 +25,7 @@ from .faults import Faults, load_faults
 from .link import TcpLink, UdpLink, VehicleLink
 from .shared import SharedTcp, SharedUdp
 from .signing import UNSIGNED_ACCEPTED, SigningError, parse_signing_key
+from .traffic import Intruder, TrafficSource
 from .truth import TruthRecorder, TruthRow
 
 __all__ = ["MockFleet", "FleetError", "parse_spawn", "DEFAULT_ORIGIN"]
@@ -124,6 +125,10 @@ class MockFleet:
     ``signing_key`` (32 bytes, 64 hex digits or a passphrase, shared by every vehicle) turns on
     MAVLink 2 signing: each vehicle signs all it sends and drops unsigned or badly signed
     messages, counted in ``fleet.stats(i)`` (see :mod:`sitl_mock.signing`).
+
+    ``intruders``: aircraft not of the fleet that every vehicle reports (ADSB_VEHICLE) or
+    hears (a foreign MAVLink drone), :class:`sitl_mock.traffic.Intruder` or its fields as a
+    dict; more with :meth:`add_intruder`, their true tracks in ``fleet.traffic.intruders``.
     """
 
     def __init__(
@@ -152,6 +157,7 @@ class MockFleet:
         noise: Any = None,
         origin_alt_error: float | Sequence[float] = 0.0,
         shared_link: bool = False,
+        intruders: Sequence[Intruder | Mapping[str, Any]] = (),
     ) -> None:
         if not isinstance(n, int) or n < 1:
             raise FleetError(f"need at least one vehicle, got {n!r}")
@@ -223,6 +229,12 @@ class MockFleet:
         except SigningError as e:
             raise FleetError(str(e)) from e
         self._faults = load_faults(faults, n, self.seed)
+        try:
+            self.traffic = TrafficSource(
+                self.origin, [i if isinstance(i, Intruder) else Intruder(**i) for i in intruders]
+            )
+        except (TypeError, ValueError) as e:
+            raise FleetError(f"intruder: {e}") from e
         self._record_path = record
         self._record_rate = record_rate
         self._recorders: list[TruthRecorder] = []
@@ -430,6 +442,8 @@ class MockFleet:
                 v.link.send(out)
             if tel:
                 v.link.send(tel)
+        if self.traffic.intruders:
+            self.traffic.step(sim, self._vehs)
         for r in self._recorders:
             if r.due(sim):
                 r.sample(sim, [(v.sysid, v.ap.truth()) for v in self._vehs])
@@ -483,6 +497,17 @@ class MockFleet:
         r = TruthRecorder(path, rate, keep=True)
         self._recorders.append(r)
         return r
+
+    def add_intruder(self, intruder: Intruder | Mapping[str, Any]) -> Intruder:
+        """One more intruder, also while the fleet runs; given as fields, it is at ``start``
+        and reported from now unless ``t0`` / ``appear`` say otherwise."""
+        if not isinstance(intruder, Intruder):
+            try:
+                intruder = Intruder(**{"t0": self._sim, "appear": self._sim, **intruder})
+            except (TypeError, ValueError) as e:
+                raise FleetError(f"intruder: {e}") from e
+        self.traffic.add(intruder)
+        return intruder
 
     def port(self, i: int) -> int:
         """The UDP port vehicle i sends to, or the TCP port it listens on."""

@@ -194,6 +194,11 @@ class MavConnection:
             raise LinkError(f"{self.url}: not open")
         return self._hub.transport
 
+    @property
+    def hub(self) -> LinkHub | None:
+        """The shared transport this connection is on (None before :meth:`open`)."""
+        return self._hub
+
     async def open(self) -> None:
         """Open the URL's transport, or join it if another vehicle's connection has (LinkError
         when it cannot be)."""

@@ -6,7 +6,8 @@ the transport (one socket, one TCP stream, one serial port), parses what arrives
 byte stream has one parser, however many vehicles speak on it) and hands every frame to the
 connection of its source system id; frames of a system no connection claims go to a
 connection still waiting to lock onto an autopilot, if there is one, else they are counted
-as foreign by all. Each connection sends on the shared transport, to its own vehicle's
+as foreign by all and handed to :attr:`LinkHub.foreign_handlers` (traffic, :mod:`.traffic`).
+Each connection sends on the shared transport, to its own vehicle's
 locked address (a listening UDP port may hear several vehicles from several addresses).
 
 Hubs are found by URL (the same URL, the same hub) for as long as a connection holds one; the
@@ -18,6 +19,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import time
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 from pymavlink.dialects.v20 import common as mavlink
@@ -61,6 +63,8 @@ class LinkHub:
         self.conns: list[MavConnection] = []
         self._parser = new_parser()
         self._opening: asyncio.Future[None] | None = None
+        #: ``handler(msg, monotonic_time)`` for every frame of a system no connection claims
+        self.foreign_handlers: list[Callable[[Any, float], None]] = []
 
     # ------------------------------------------------------------------ registry
     @classmethod
@@ -151,6 +155,12 @@ class LinkHub:
             waiting.on_frame(m, addr, now)  # it may lock onto this one (or count it)
         else:
             self._count("foreign")
+            for h in self.foreign_handlers:
+                try:
+                    h(m, now)
+                except Exception:
+                    self._count("handler_errors")
+                    log.exception("%s: foreign-frame handler failed", self.url)
 
     # ------------------------------------------------------------------ sending
     def send(self, data: bytes, addr: Any = None) -> bool:

@@ -117,6 +117,12 @@ class FlightConfig:
     max_ground_spread: float = 0.5  # m of disagreement between grounds that preflight warns of
     #: HOST:PORT of a UDP endpoint taking JSON obstacle updates in flight (service/obstacle_feed)
     obstacle_feed: str | None = None
+    #: traffic heard on the links as moving obstacles (service/traffic.py): ADSB_VEHICLE
+    #: reports (keep-out radius ``traffic_radius``, m: manned aircraft) and MAVLink vehicles
+    #: that are not the mission's (``traffic_drone_radius``, m: small drones)
+    traffic: bool = True
+    traffic_radius: float = 10.0
+    traffic_drone_radius: float = 2.0
 
     def __post_init__(self) -> None:
         if self.on_arrival not in (None, "hold", "land"):
@@ -131,6 +137,9 @@ class FlightConfig:
             raise ValueError(f"px4_takeoff must be autopilot or offboard, got {self.px4_takeoff!r}")
         if not (self.speed_factor > 0 and math.isfinite(self.speed_factor)):
             raise ValueError(f"speed factor must be > 0, got {self.speed_factor}")
+        for name in ("traffic_radius", "traffic_drone_radius"):
+            if not (getattr(self, name) > 0 and math.isfinite(getattr(self, name))):
+                raise ValueError(f"{name} must be > 0 m, got {getattr(self, name)}")
         for name in ("takeoff_altitude", "rate_hz", "max_tracking_error", "arrival_tolerance"):
             value = getattr(self, name)
             if value is not None and not (value > 0 and math.isfinite(value)):

@@ -70,6 +70,7 @@ from .planning import plan_flight, plan_resume
 from .plans import concat_plans, sub_mission
 from .replanning import Replanner
 from .status import DroneRow, FleetStatus, StatusDisplay
+from .traffic import TrafficTracker, open_traffic
 
 __all__ = [
     "DroneAgent",
@@ -110,6 +111,7 @@ class FlightService:
         self.commanding = False
         self.replanner = Replanner(self.ctx)
         self._feed: ObstacleFeed | None = None
+        self._traffic: TrafficTracker | None = None  # ADSB / foreign vehicles (.traffic)
 
     # -- what tests and the status display read ----------------------------------------------
     @property
@@ -321,6 +323,7 @@ class FlightService:
         self.commanding = True
         self.replanner = Replanner(ctx)
         await self._open_feed()
+        self._traffic = open_traffic(ctx, self.replanner.add)
         monitor = asyncio.create_task(self.monitor.run(), name="monitor")
         try:
             await self._take_off()
@@ -334,6 +337,8 @@ class FlightService:
             ctx.monitoring = False
             if self._feed is not None:
                 self._feed.close()
+            if self._traffic is not None:
+                self._traffic.close()
             monitor.cancel()
             try:
                 await monitor
@@ -425,7 +430,8 @@ class FlightService:
         ctx.say(f"mission clock started ({ctx.plan.t_end:.2f} s of plan)")
         replanner = self.replanner
         task = None
-        if (replanner.instants or self._feed is not None) and not ctx.resumed:
+        live = self._feed is not None or self._traffic is not None
+        if (replanner.instants or live) and not ctx.resumed:
             task = asyncio.create_task(replanner.run(), name="replanner")
         try:
             while not ctx.stream.finished and not ctx.aborted:
