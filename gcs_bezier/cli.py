@@ -29,6 +29,15 @@ PROG = "gcs-bezier"
 SOLVERS = ("auto", "daqp", "piqp", "osqp")
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 DEMO_MISSION = EXAMPLES / "paper_ex2_five_drones.yaml"
+#: ``demo --scenario``: the mission flown, and what the demo sets in it where it says nothing
+SCENARIOS: dict[str, tuple[Path, dict[str, Any]]] = {
+    "paper-ex2": (DEMO_MISSION, {}),
+    # example 1 has no origin, and its corridor leaves about 0.5 m on every distance: e = 0.3
+    "paper-ex1": (
+        EXAMPLES / "paper_ex1_two_drones.yaml",
+        {"origin": {"lat": 47.397742, "lon": 8.545594, "alt": 488.0}, "tracking_tolerance": 0.3},
+    ),
+}
 DEMO_OUT = Path("out") / "demo"
 #: sim seconds per wall second of the demo's mock fleet
 DEMO_SPEED = 3.0
@@ -158,7 +167,15 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument(
         "--mission",
         metavar="MISSION.yaml",
-        help="mission to fly (default: examples/paper_ex2_five_drones.yaml of the source tree)",
+        help="mission to fly (default: the scenario's, from the examples/ of the source tree)",
+    )
+    d.add_argument(
+        "--scenario",
+        choices=tuple(SCENARIOS),
+        default="paper-ex2",
+        help="paper-ex2: the paper's five drones swapping places (minimum time); paper-ex1: "
+        "its two drones in the plane, whose moving obstacles appear at t = 5.6 s and 6.8 s "
+        "and are replanned for in flight (default: %(default)s)",
     )
     d.add_argument(
         "--model",
@@ -713,22 +730,27 @@ def run_demo(out_dir: Path, mission_path: Path) -> int:
 
 
 def fly_demo(
-    out_dir: Path, mission_path: Path, speed_factor: float = DEMO_SPEED, model: str = DEMO_MODEL
+    out_dir: Path,
+    mission_path: Path,
+    speed_factor: float = DEMO_SPEED,
+    model: str = DEMO_MODEL,
+    defaults: dict[str, Any] | None = None,
 ) -> int:
-    """Fly ``mission_path`` against an in-process mock fleet; log, report and verdict."""
+    """Fly ``mission_path`` against an in-process mock fleet; log, report and verdict.
+    ``defaults``: the scenario's ``origin`` and ``tracking_tolerance`` where the mission has
+    none."""
     import asyncio
 
     import yaml
 
     from .mission import mission_to_dict, parse_mission
+    from .planar import lift_planar
     from .report import MISSION_NAME, ReportError, make_report
     from .service import FlightConfig, fly_mission
 
-    base = _load_mission(str(mission_path))
+    base = _with_defaults(_load_mission(str(mission_path)), defaults or {})
     if base.origin is None:
         raise UsageError(f"{mission_path}: the demo needs a mission with an origin")
-    if base.dims != 3:
-        raise UsageError(f"{mission_path}: the demo flies 3-D missions only")
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -785,7 +807,7 @@ def fly_demo(
             truth_sep = min_separation(rec.rows, n)
             final = {row.sysid: row for row in fleet.truth()}
             arrival: list[float | None] = []
-            for i, d in enumerate(mission.drones):
+            for i, d in enumerate(lift_planar(mission, mission.takeoff_altitude).drones):
                 row = final.get(i + 1)
                 pos = None if row is None else (row.north, row.east, row.down)
                 arrival.append(None if pos is None else math.dist(pos, d.goal.position))
@@ -847,15 +869,35 @@ def fly_demo(
 
 def cmd_demo(args: argparse.Namespace) -> int:
     """``gcs-bezier demo``: what ``make demo`` runs (a flight; ``--plan-only``: a plan)."""
-    if args.mission is None and not DEMO_MISSION.is_file():
+    scenario, defaults = SCENARIOS[args.scenario]
+    if args.mission is None and not scenario.is_file():
         raise UsageError(
-            f"{DEMO_MISSION}: the demo mission is not there (the examples/ folder of the source "
+            f"{scenario}: the demo mission is not there (the examples/ folder of the source "
             "tree); pass --mission MISSION.yaml"
         )
-    mission = Path(args.mission) if args.mission else DEMO_MISSION
+    mission = Path(args.mission) if args.mission else scenario
     if args.plan_only:
         return run_demo(Path(args.out), mission)
-    return fly_demo(Path(args.out), mission, args.speed_factor, args.model)
+    return fly_demo(Path(args.out), mission, args.speed_factor, args.model, defaults)
+
+
+def _with_defaults(mission: Mission, defaults: dict[str, Any]) -> Mission:
+    """``mission`` with a scenario's ``origin`` and ``tracking_tolerance`` where it has none."""
+    from .mission import mission_to_dict, parse_mission
+
+    data = mission_to_dict(mission)
+    said = []
+    if mission.origin is None and "origin" in defaults:
+        data["origin"] = defaults["origin"]
+        said.append("origin {lat}, {lon}, {alt} m".format(**defaults["origin"]))
+    if mission.limits.tracking_tolerance is None and "tracking_tolerance" in defaults:
+        data["limits"]["tracking_tolerance"] = defaults["tracking_tolerance"]
+        said.append(f"tracking budget e = {defaults['tracking_tolerance']:g} m")
+    if not said:
+        return mission
+    print(f"demo: the mission gives no {' and no '.join(s.split()[0] for s in said)}: "
+          f"using {'; '.join(said)}")  # fmt: skip
+    return parse_mission(data, mission.name)
 
 
 def cmd_report(args: argparse.Namespace) -> int:

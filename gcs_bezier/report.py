@@ -55,6 +55,7 @@ from .plot import (
     sample_plan,
     style_top_view,
 )
+from .report_replans import Switch, draw_obstacles, draw_switches, final_plan, switches
 from .streaming import mission_times
 
 __all__ = [
@@ -121,6 +122,9 @@ class FlightReport:
     result_lines: list[str] = field(default_factory=list)
     tracking_tolerance: float | None = None  # the budget e the plans were certified with
     clock_started: bool = True  # False: the flight ended before its mission clock started
+    first_plan: Plan | None = None  # the plan before the first switch in flight, if any
+    switches: list[Switch] = field(default_factory=list)  # the replans flown (report_replans)
+    world: Any = None  # the mission file read (its obstacles), if one was
 
     @property
     def max_tracking_error(self) -> float | None:
@@ -227,9 +231,8 @@ def load_flight(directory: str | os.PathLike[str]) -> list[dict[str, Any]]:
     return rows
 
 
-def _safety_distance(
-    directory: Path, rows: list[dict[str, Any]], mission_path: str | None
-) -> tuple[float | None, str]:
+def _mission_file(directory: Path, mission_path: str | None) -> tuple[Any, str]:
+    """The mission given, or the log folder's; (None, "") without one."""
     from .mission import MissionError, load_mission
 
     candidates = [Path(mission_path)] if mission_path else []
@@ -237,9 +240,17 @@ def _safety_distance(
         candidates.append(directory / MISSION_NAME)
     for p in candidates:
         try:
-            return float(load_mission(str(p)).limits.safety_distance), str(p)
+            return load_mission(str(p)), str(p)
         except MissionError as exc:
             raise ReportError(f"{exc}") from None
+    return None, ""
+
+
+def _safety_distance(
+    rows: list[dict[str, Any]], mission: Any, source: str
+) -> tuple[float | None, str]:
+    if mission is not None:
+        return float(mission.limits.safety_distance), source
     for row in rows:
         if row["kind"] == "summary":
             for line in row.get("lines", []):
@@ -328,12 +339,14 @@ def _analyse(d: Path, rows: list[dict[str, Any]], mission_path: str | None) -> F
     at = [i for i, r in enumerate(rows) if r["kind"] == "plan"]
     if not at:
         raise ReportError(f"{log}: no plan in the log (the flight never got that far)")
-    plan = Plan.from_dict(rows[at[-1]]["plan"], str(log))
+    first = Plan.from_dict(rows[at[-1]]["plan"], str(log))
     mission_start = float(rows[at[-1]].get("mission_start", 0.0))
-    if plan.dims != 3:
-        raise ReportError(f"{log}: the plan is {plan.dims}-D; a flight is 3-D")
-    # a flight resumed after a link loss logs a new plan: measure the flight of the last one
+    if first.dims != 3:
+        raise ReportError(f"{log}: the plan is {first.dims}-D; a flight is 3-D")
+    # a flight resumed after a link loss logs a new plan: measure the flight of the last one,
+    # against what it flew in the end (its replans in flight joined on)
     since = float(rows[at[-1]]["t"])
+    plan = final_plan(rows, since, first, str(log))
     sp = [r for r in rows if r["kind"] == "setpoint" and r["t"] >= since]
     budget = [r for r in rows if r["kind"] == "budget"]
     speed = float(budget[-1].get("speed_factor", 1.0)) if budget else 1.0
@@ -352,7 +365,8 @@ def _analyse(d: Path, rows: list[dict[str, Any]], mission_path: str | None) -> F
         for i in range(len(plan.trajectories))
     ]
     grid, sep, pa, pb = _separation(tracks)
-    r, r_source = _safety_distance(d, rows, mission_path)
+    world, source = _mission_file(d, mission_path)
+    r, r_source = _safety_distance(rows, world, source)
     summary = [r for r in rows if r["kind"] == "summary"]
     return FlightReport(
         mission=plan.mission or "(unnamed)",
@@ -368,6 +382,9 @@ def _analyse(d: Path, rows: list[dict[str, Any]], mission_path: str | None) -> F
         result_lines=[str(x) for x in summary[-1].get("lines", [])] if summary else [],
         tracking_tolerance=None if e is None else float(e),
         clock_started=started,
+        first_plan=first if plan is not first else None,
+        switches=switches(rows, since),
+        world=world,
     )
 
 
@@ -524,6 +541,13 @@ def draw_report(rep: FlightReport, path: str | os.PathLike[str]) -> None:
 
     # Top view: planned dashed, flown solid.
     ax = fig.add_subplot(gs[:, 0])
+    top_view = ax
+    if rep.world is not None:
+        draw_obstacles(ax, rep.world, rep.mission_start, rep.switches)
+    if rep.first_plan is not None:  # what was planned before the replans, faint
+        f = sample_plan(rep.first_plan)
+        _lines(ax, f.pos[:, :, 1], f.pos[:, :, 0], colours, linewidths=0.8, linestyles=":",
+               alpha=0.45)  # fmt: skip
     _lines(ax, s.pos[:, :, 1], s.pos[:, :, 0], colours, linewidths=1.0, linestyles="--", alpha=0.8)
     for c, tr in zip(colours, rep.tracks, strict=True):
         ax.plot(tr.pos[:, 1], tr.pos[:, 0], color=c, lw=1.8, alpha=0.9, zorder=3)
@@ -620,6 +644,13 @@ def draw_report(rep: FlightReport, path: str | os.PathLike[str]) -> None:
     ax.set_ylabel("tracking error [m]\n|flown - plan|", fontsize=8)
     if n <= 10:
         ax.legend(fontsize=7, loc="upper right", ncols=min(n, 5))
+
+    if rep.switches:
+        draw_switches(top_view, axes, rep.plan, rep.switches)
+        top_view.legend(handles=[*handles[:10], Line2D([], [], ls="", marker="X", color="#6a3d9a",
+                   label="replanned from here (k)"), Line2D([], [], color="0.3", lw=0.8, ls=":",
+                   label="planned before the replans")], fontsize=7, loc="upper right",
+                   framealpha=0.85, ncols=2)  # fmt: skip
 
     ok = bool(rep.result_lines) and rep.result_lines[0].startswith("result: OK")
     sep_text = "n/a" if rep.min_separation is None else f"{rep.min_separation:.3f} m"

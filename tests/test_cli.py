@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import copy
 import json
 import re
@@ -454,6 +455,46 @@ def test_demo_flies_the_example_against_the_mock(
     assert len(finals) == 5 and max(finals) < 0.5
 
 
+def test_demo_scenario_paper_ex1_replans_in_flight_and_draws_the_replans(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``demo --scenario paper-ex1``: the paper's example 1 flown in its plane, its walkers
+    appearing at 5.6 s and 6.8 s: two replans in flight, logged with their switch instants,
+    the fleet arriving with the ground truth R apart, and a report drawn from the plan flown
+    in the end (the replans joined on), with the switches on it."""
+    from gcs_bezier.report import analyse
+
+    out_dir = tmp_path / "ex1"
+    status = cli.main(["demo", "--scenario", "paper-ex1", "--out", str(out_dir)])
+    out = capsys.readouterr().out
+    assert status == 0, out[-2000:]
+    assert "using origin" in out and "tracking budget e = 0.3 m" in out
+    assert len(re.findall(r"replanned: walker[12] appeared", out)) == 2
+    sep = float(re.search(r"ground truth \(the mock\) ([0-9.]+) m", out).group(1))
+    assert sep >= 2.0
+    rows = [json.loads(x) for x in (out_dir / "flight.jsonl").read_text().splitlines()]
+    replans = [x for x in rows if x["kind"] == "replan" and x.get("ok")]
+    assert [x["appeared"] for x in replans] == ["walker1", "walker2"]
+    rep = analyse(out_dir)
+    assert [(s.kind, s.appeared) for s in rep.switches] == [
+        ("replan", "walker1"),
+        ("replan", "walker2"),
+    ]
+    start = replans[0]["mission_start"]
+    assert [s.t for s in rep.switches] == pytest.approx([start + x["t_switch"] for x in replans])
+    assert rep.first_plan is not None  # the plan before the replans, drawn faint
+    last = rep.plan.trajectory("d2")
+    # the report's plan is the last replan's: it differs from the first after the switches
+    t_after = rep.switches[-1].t + 1.0
+    assert (
+        np.linalg.norm(last.position(t_after) - rep.first_plan.trajectory("d2").position(t_after))
+        > 0.1
+    )
+    assert rep.max_tracking_error is not None and rep.max_tracking_error <= 0.3 + 0.05
+    png = (out_dir / "report.png").read_bytes()
+    assert png[:8] == PNG_SIGNATURE and len(png) > 10_000
+
+
 def test_demo_plan_only_writes_certified_plan_and_png(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -525,3 +566,28 @@ def test_handmade_plan_is_what_the_comments_say() -> None:
     assert report.ok, report.table()
     assert report.min_separation == pytest.approx(3.0, abs=1e-6)
     assert np.allclose(plan.trajectory("d2").position(5.0), [5, 3, -5])
+
+
+def test_fly_traffic_options_reach_the_flight_config(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``fly --no-traffic --traffic-radius M --traffic-drone-radius M``: what the service is
+    given (traffic on by default, with the documented radii)."""
+    import gcs_bezier.service as service
+
+    seen = []
+
+    async def fake_fly(mission: Any, config: Any, **kw: Any) -> Any:
+        seen.append(config)
+        raise asyncio.CancelledError
+
+    monkeypatch.setattr(service, "fly_mission", fake_fly)
+    assert cli.main(["fly", str(EX2)]) == 130
+    assert cli.main(["fly", str(EX2), "--no-traffic", "--traffic-radius", "25",
+                     "--traffic-drone-radius", "3.5"]) == 130  # fmt: skip
+    assert [(c.traffic, c.traffic_radius, c.traffic_drone_radius) for c in seen] == [
+        (True, 10.0, 2.0),
+        (False, 25.0, 3.5),
+    ]
+    assert cli.main(["fly", str(EX2), "--traffic-radius", "0"]) == 2
+    assert "--traffic-radius" in capsys.readouterr().err
