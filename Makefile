@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test test-large lint bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -23,6 +23,11 @@ JOBS ?= $(shell $(PYTHON) -c "import os; print(min(2, os.cpu_count() or 1))")
 test: $(STAMP)
 	$(BIN)/ruff check gcs_bezier sitl_mock tests scripts
 	$(BIN)/python -m pytest -q -n $(JOBS)
+
+# The flights too heavy for the suite's budget (swap50 on both fitted models), alone: about
+# 4 minutes on a 2-core machine.
+test-large: $(STAMP)
+	$(BIN)/python -m pytest -q -m large
 
 bench: $(STAMP)
 	$(BIN)/python scripts/bench_planner.py

@@ -29,15 +29,6 @@ PROG = "gcs-bezier"
 SOLVERS = ("auto", "daqp", "piqp", "osqp")
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 DEMO_MISSION = EXAMPLES / "paper_ex2_five_drones.yaml"
-#: ``demo --scenario``: the mission flown, and what the demo sets in it where it says nothing
-SCENARIOS: dict[str, tuple[Path, dict[str, Any]]] = {
-    "paper-ex2": (DEMO_MISSION, {}),
-    # example 1 has no origin, and its corridor leaves about 0.5 m on every distance: e = 0.3
-    "paper-ex1": (
-        EXAMPLES / "paper_ex1_two_drones.yaml",
-        {"origin": {"lat": 47.397742, "lon": 8.545594, "alt": 488.0}, "tracking_tolerance": 0.3},
-    ),
-}
 DEMO_OUT = Path("out") / "demo"
 #: sim seconds per wall second of the demo's mock fleet
 DEMO_SPEED = 3.0
@@ -47,6 +38,19 @@ DEMO_ARRIVAL_TOLERANCE = 0.5
 DEMO_TIMEOUT = 120.0
 #: the demo's mock vehicle model: the one fitted to real PX4 SITL flights
 DEMO_MODEL = "px4"
+#: ``demo --scenario``: the mission flown, what the demo sets in it where it says nothing, and
+#: its speed factor
+SCENARIOS: dict[str, tuple[Path, dict[str, Any], float]] = {
+    "paper-ex2": (DEMO_MISSION, {}, DEMO_SPEED),
+    # example 1 has no origin, and its corridor leaves about 0.5 m on every distance: e = 0.3.
+    # Its walker2 must be replanned for within about 0.9 s of mission time; a replan's lead
+    # (wall time to plan, times the speed factor) on a busy machine at 3x took more: 2x
+    "paper-ex1": (
+        EXAMPLES / "paper_ex1_two_drones.yaml",
+        {"origin": {"lat": 47.397742, "lon": 8.545594, "alt": 488.0}, "tracking_tolerance": 0.3},
+        2.0,
+    ),
+}
 
 EXIT_OK, EXIT_NO_PLAN, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 #: the output pipe was closed early (``gcs-bezier check ... | head``): 128 + SIGPIPE
@@ -192,9 +196,10 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument(
         "--speed-factor",
         type=_positive_float,
-        default=DEMO_SPEED,
+        default=None,
         metavar="F",
-        help="sim seconds per wall second of the mock fleet (default: %(default)s)",
+        help=f"sim seconds per wall second of the mock fleet (default: {DEMO_SPEED:g}; "
+        "paper-ex1: 2)",
     )
 
     r = sub.add_parser(
@@ -279,6 +284,14 @@ def _add_fly_parser(sub: Any) -> None:
         action="store_true",
         help="do not take ADSB_VEHICLE reports and MAVLink vehicles that are not the "
         "mission's, heard on the links, as moving obstacles (taken by default)",
+    )
+    f.add_argument(
+        "--replan-drift",
+        type=_positive_float,
+        default=None,
+        metavar="SHARE",
+        help="replan a drone measured more than SHARE x e off its plan (0 < SHARE < 1) from "
+        "its measured state, before it reaches e and holds the fleet (default: off)",
     )
     f.add_argument(
         "--traffic-radius",
@@ -377,6 +390,8 @@ def cmd_fly(args: argparse.Namespace) -> int:
     mission = _load_mission(args.mission)
     if args.stream_rate is not None and args.stream_rate > 100:
         raise UsageError(f"--stream-rate: at most 100 Hz (got {args.stream_rate:g})")
+    if args.replan_drift is not None and not args.replan_drift < 1.0:
+        raise UsageError(f"--replan-drift: a share of e below 1 (got {args.replan_drift:g})")
     key, allow_unsigned = _signing(args, mission)
     config = FlightConfig(
         on_arrival=args.on_arrival,
@@ -397,6 +412,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
         level_ground=args.level_ground,
         obstacle_feed=args.obstacle_feed,
         traffic=not args.no_traffic,
+        replan_drift=args.replan_drift,
         traffic_radius=args.traffic_radius,
         traffic_drone_radius=args.traffic_drone_radius,
     )
@@ -869,7 +885,7 @@ def fly_demo(
 
 def cmd_demo(args: argparse.Namespace) -> int:
     """``gcs-bezier demo``: what ``make demo`` runs (a flight; ``--plan-only``: a plan)."""
-    scenario, defaults = SCENARIOS[args.scenario]
+    scenario, defaults, speed = SCENARIOS[args.scenario]
     if args.mission is None and not scenario.is_file():
         raise UsageError(
             f"{scenario}: the demo mission is not there (the examples/ folder of the source "
@@ -878,7 +894,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     mission = Path(args.mission) if args.mission else scenario
     if args.plan_only:
         return run_demo(Path(args.out), mission)
-    return fly_demo(Path(args.out), mission, args.speed_factor, args.model, defaults)
+    speed = args.speed_factor if args.speed_factor is not None else speed
+    return fly_demo(Path(args.out), mission, speed, args.model, defaults)
 
 
 def _with_defaults(mission: Mission, defaults: dict[str, Any]) -> Mission:

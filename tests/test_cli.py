@@ -568,7 +568,7 @@ def test_handmade_plan_is_what_the_comments_say() -> None:
     assert np.allclose(plan.trajectory("d2").position(5.0), [5, 3, -5])
 
 
-def test_fly_traffic_options_reach_the_flight_config(
+def test_fly_traffic_and_drift_options_reach_the_flight_config(
     monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """``fly --no-traffic --traffic-radius M --traffic-drone-radius M``: what the service is
@@ -591,3 +591,7 @@ def test_fly_traffic_options_reach_the_flight_config(
     ]
     assert cli.main(["fly", str(EX2), "--traffic-radius", "0"]) == 2
     assert "--traffic-radius" in capsys.readouterr().err
+    assert cli.main(["fly", str(EX2), "--replan-drift", "1.5"]) == 2
+    assert "--replan-drift" in capsys.readouterr().err
+    assert cli.main(["fly", str(EX2), "--replan-drift", "0.7"]) == 130
+    assert seen[0].replan_drift is None and seen[-1].replan_drift == 0.7

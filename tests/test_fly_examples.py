@@ -13,7 +13,10 @@ the transition to the mission's start states; the swaps start from vehicles spaw
 their start positions (swap50's upper layer 3 m inwards of the lower one, which is right
 below it), so that their flights are the mission, not a long transition. swap50 puts 50 mock
 vehicles and the service in one process: it is flown slower than real time (PX4 0.75x,
-ArduCopter, whose model and TCP links cost more, 0.5x), where one core keeps up."""
+ArduCopter, whose model and TCP links cost more, 0.5x), where one core keeps up, alone: it is
+marked ``large`` and flown by ``make test-large``, not by ``make test`` (its two flights take
+3 min of a core, and beside another test process they fall behind: measured, PX4 at 0.75x
+held the fleet at d17 0.64 m off its plan)."""
 
 from __future__ import annotations
 
@@ -94,7 +97,13 @@ def _assert_clear(service: FlightService, fleet: MockFleet, rows: list[Any]) -> 
 
 @pytest.mark.parametrize("flavor", ["px4", "ardupilot"])
 @pytest.mark.parametrize(
-    "example", ["paper_ex1_two_drones", "paper_ex2_five_drones", "swap16", "swap50"]
+    "example",
+    [
+        "paper_ex1_two_drones",
+        "paper_ex2_five_drones",
+        "swap16",
+        pytest.param("swap50", marks=pytest.mark.large),
+    ],
 )
 def test_example_flown_in_wind_on_the_fitted_model(example: str, flavor: str) -> None:
     px4 = flavor == "px4"

@@ -6,11 +6,13 @@ mock, never from the service."""
 from __future__ import annotations
 
 import asyncio
+from pathlib import Path
+from typing import Any
 
 from test_fly import FAST, ORIGIN, SPEED, config, example_data, run
 
 from gcs_bezier.mission import parse_mission
-from gcs_bezier.service import EXIT_ABORTED, EXIT_SAFETY, FlightService
+from gcs_bezier.service import EXIT_ABORTED, EXIT_SAFETY, FlightService, read_log
 from sitl_mock import MockFleet, free_port_block, min_separation
 
 
@@ -144,5 +146,47 @@ def test_positions_read_late_make_the_fleet_hold() -> None:
             assert result.status == EXIT_ABORTED, result.reason
             assert "d2's positions are read" in result.reason and "flies blind" in result.reason
             assert "link lost" not in result.reason
+
+    run(main())
+
+
+def test_a_drone_pushed_toward_another_is_not_replanned_into_its_margin(
+    tmp_path: Path, until_mission_time: Any
+) -> None:
+    """Drift replans on (``replan_drift`` 0.55 e, e = 1 m): a gust (4 m/s eastwards for 1 s)
+    pushes d2 about 0.7 m off its plan, towards d3, before it is e off. Replans from its
+    measured state are tried (a first one may pass), and one is refused: from there d2 and d3
+    are closer than R + 2e, which no certified plan can start from (or d2's velocity leaves no
+    plan within the limits); the braking fallback or the hold follows, and the ground truth
+    stays R apart. (In a fleet packed R + 2e apart any push eats a margin: measured, the
+    same push westwards brought d2 within R + 2e of d1.)"""
+    from sitl_mock.model.disturbance import Wind
+
+    async def main() -> None:
+        n = 3
+        port = free_port_block(n)
+        mission = parse_mission(example_data(port, n))
+        async with MockFleet(n, speed_factor=SPEED, base_port=port, origin=ORIGIN, **FAST) as fleet:
+            rec = fleet.record(rate=50)
+            cfg = config(replan_drift=0.55, log_dir=tmp_path)
+            service = FlightService(mission, cfg, say=lambda s: None)
+            flight = asyncio.create_task(service.run())
+            await until_mission_time(service, flight, 1.0)
+            hit = fleet.vehicles[1].physics
+            hit.wind = Wind(steady=(0.0, 4.0, 0.0), k_drag=0.5)
+            asyncio.get_running_loop().call_later(1.0 / SPEED, setattr, hit, "wind", None)
+            result = await flight
+            rec.close()
+            assert result.status == EXIT_ABORTED, result.reason
+            assert min_separation(rec.rows, n) >= mission.limits.safety_distance
+            tried = [
+                x
+                for x in read_log(tmp_path / "flight.jsonl")
+                if x["kind"] == "replan" and x.get("appeared") == "d2"
+            ]
+            refused = [x for x in tried if not x["ok"]]
+            assert refused and refused[-1]["why"], (result.reason, tried)
+            assert result.reason.startswith("off their plans at t = ")
+            assert "no certified replan" in result.reason
 
     run(main())

@@ -188,3 +188,20 @@ def test_feed_updates_are_moved_to_mission_time_zero_and_checked() -> None:
     ]:
         ok, errors = parse_update(bad, now=1.0)
         assert not ok and errors and why in errors[0], (bad[:40], errors)
+
+
+def test_a_drift_is_carried_to_the_switch_within_the_limits() -> None:
+    """drift_state: the plan's state at the switch moved by the deviation measured earlier
+    (position and velocity), the velocity clipped to v_max and the acceleration to a_max."""
+    from gcs_bezier.plan import BezierSegment, Trajectory
+    from gcs_bezier.service.replanning import Drift, drift_state
+
+    rng = np.random.default_rng(2)
+    tr = Trajectory("d1", [BezierSegment(0.0, 4.0, rng.normal(size=(8, 3)))])
+    measured = Drift(1.0, tr.position(1.0) + [0.5, -0.2, 0.0], tr.velocity(1.0) + [0.3, 0.0, 9.0])
+    v_max, a_max = np.array([3.0, 3.0, 1.0]), np.array([2.0, 2.0, 2.0])
+    p, v, a = drift_state(tr, measured, 2.5, v_max, a_max)
+    assert np.allclose(p, tr.position(2.5) + [0.5, -0.2, 0.0])
+    want_v = np.clip(tr.velocity(2.5) + [0.3, 0.0, 9.0], -v_max, v_max)
+    assert np.allclose(v, want_v) and v[2] == 1.0  # the 9 m/s push clipped to v_max z
+    assert np.allclose(a, np.clip(tr.acceleration(2.5), -a_max, a_max))

@@ -13,7 +13,7 @@ arrival time as before. Pure: no I/O, no asyncio.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -156,14 +156,17 @@ def replan_first(
     mission: Mission,
     plan: Plan,
     switches: Sequence[float],
+    states_at: Callable[[float], Mapping[str, State]] | None = None,
     **kwargs: Any,
 ) -> ReplanResult:
     """:func:`replan` at each switch instant in turn until one is certified (the last result
     otherwise): the planner is a local method (sequential convex programming), and a switch a
-    little later starts it from other directions where the first found no plan."""
+    little later starts it from other directions where the first found no plan.
+    ``states_at(t_switch)``: the measured states of the drones off their plans, at each."""
     result = None
     for t in switches:
-        result = replan(mission, plan, t, **kwargs)
+        states = None if states_at is None else states_at(t)
+        result = replan(mission, plan, t, states, **kwargs)
         if result.plan is not None:
             return result
     if result is None:

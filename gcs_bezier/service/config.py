@@ -123,6 +123,10 @@ class FlightConfig:
     traffic: bool = True
     traffic_radius: float = 10.0
     traffic_drone_radius: float = 2.0
+    #: a drone measured more than this share of e off its plan is replanned from its measured
+    #: state (service/replanning.py), before it reaches e and holds the fleet; None: never (the
+    #: default: a drone off its plan has often used up the margin a certified replan needs)
+    replan_drift: float | None = None
 
     def __post_init__(self) -> None:
         if self.on_arrival not in (None, "hold", "land"):
@@ -137,6 +141,10 @@ class FlightConfig:
             raise ValueError(f"px4_takeoff must be autopilot or offboard, got {self.px4_takeoff!r}")
         if not (self.speed_factor > 0 and math.isfinite(self.speed_factor)):
             raise ValueError(f"speed factor must be > 0, got {self.speed_factor}")
+        if self.replan_drift is not None and not 0.0 < self.replan_drift < 1.0:
+            raise ValueError(
+                f"replan_drift must be a share of e in (0, 1), got {self.replan_drift}"
+            )
         for name in ("traffic_radius", "traffic_drone_radius"):
             if not (getattr(self, name) > 0 and math.isfinite(getattr(self, name))):
                 raise ValueError(f"{name} must be > 0 m, got {getattr(self, name)}")

@@ -6,6 +6,9 @@ from __future__ import annotations
 
 import asyncio
 import math
+from collections.abc import Callable
+
+import numpy as np
 
 from ..frames import FleetFrame
 from ..link import Flavor
@@ -49,6 +52,9 @@ class FlightContext:
         self.abort_reason = ""
         self.abort_status = EXIT_ABORTED
         self.note = ""  # the latest event line
+        #: a drone measured off its plan beyond the drift threshold (``replan_drift`` of e):
+        #: ``on_drift(drone, plan time, position, velocity)``, the replanner's (None: not)
+        self.on_drift: Callable[[str, float, np.ndarray, np.ndarray], None] | None = None
 
     # -- output ------------------------------------------------------------------------------
     def say(self, line: str) -> None:

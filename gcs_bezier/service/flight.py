@@ -324,6 +324,8 @@ class FlightService:
         self.replanner = Replanner(ctx)
         await self._open_feed()
         self._traffic = open_traffic(ctx, self.replanner.add)
+        if ctx.config.replan_drift is not None:
+            ctx.on_drift = self.replanner.drifted
         monitor = asyncio.create_task(self.monitor.run(), name="monitor")
         try:
             await self._take_off()
@@ -430,7 +432,7 @@ class FlightService:
         ctx.say(f"mission clock started ({ctx.plan.t_end:.2f} s of plan)")
         replanner = self.replanner
         task = None
-        live = self._feed is not None or self._traffic is not None
+        live = self._feed is not None or self._traffic is not None or ctx.on_drift is not None
         if (replanner.instants or live) and not ctx.resumed:
             task = asyncio.create_task(replanner.run(), name="replanner")
         try:

@@ -130,6 +130,11 @@ class Monitor:
         if err > limit and ctx.monitoring:
             a.set_stage(Stage.FAILED, f"tracking error {err:.2f} m > {limit:g} m")
             ctx.request_abort(f"{a.id}: tracking error {err:.2f} m > {limit:g} m")
+            return
+        drift, e = ctx.config.replan_drift, ctx.tracking_tolerance
+        if ctx.on_drift is not None and drift and e and err > drift * e and ctx.monitoring:
+            v = np.asarray(st.velocity if st.velocity is not None else (0.0, 0.0, 0.0), float)
+            ctx.on_drift(a.id, t, meas, v)
 
     # -- the periodic checks -----------------------------------------------------------------
     async def run(self) -> None:

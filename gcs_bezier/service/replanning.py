@@ -18,13 +18,18 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import math
 import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from ..mission import Mission, Obstacle, mission_to_dict, parse_mission
-from ..plan import Plan
+from ..plan import Plan, Trajectory
 from ..planner.braking import braking_plan
-from ..planner.replan import join, replan_first, since, still_certified
+from ..planner.replan import State, join, replan_first, since, still_certified
 from .context import FlightContext
 
 __all__ = ["REPLAN_LEAD", "Replanner", "with_obstacles"]
@@ -38,6 +43,31 @@ RETRIES = 3  # replans tried with a later switch when one finds no certified pla
 RETRY_STEP = 0.1  # sim s later each time
 BRAKE_SETTLE = 0.3  # sim s after the last drone is at rest in the braking plan: then hold
 BRAKE_HOLD = 2.0  # sim s the braking plan holds the stops after that (the stream runs on)
+DRIFT_QUIET = 1.0  # mission s after a drift replan before the same drone may trigger another
+
+
+@dataclass(frozen=True)
+class Drift:
+    """A drone measured off its plan: at plan time ``t``, ``position`` and ``velocity``."""
+
+    t: float
+    position: np.ndarray
+    velocity: np.ndarray
+
+
+def drift_state(
+    tr: Trajectory, drift: Drift, t_switch: float, v_max: np.ndarray, a_max: np.ndarray
+) -> State:
+    """The state a drone off its plan is replanned from at plan time ``t_switch``: its plan's
+    state there, moved by the deviation measured at ``drift.t`` (position and velocity; the
+    acceleration the plan's), as if the deviation held until the switch; the velocity and
+    acceleration clipped to the limits per axis (a pushed drone may move faster than any plan
+    may start: the vehicle is then commanded back within them)."""
+    dp = drift.position - tr.position(drift.t)
+    dv = drift.velocity - tr.velocity(drift.t)
+    v = np.clip(tr.velocity(t_switch) + dv, -v_max, v_max)
+    a = np.clip(tr.acceleration(t_switch), -a_max, a_max)
+    return tr.position(t_switch) + dp, v, a
 
 
 class Replanner:
@@ -56,11 +86,25 @@ class Replanner:
         self.replans = 0
         self.switches: list[float] = []  # mission times the stream switched plans at
         self._fed: list[Obstacle] = []
+        self._drifts: dict[str, Drift] = {}
+        self._quiet_until: dict[str, float] = {}  # mission time a drone may drift again
         self._wake = asyncio.Event()
 
     def add(self, obstacles: list[Obstacle]) -> None:
         """New or moved obstacles, known from now (their ``appear_at``)."""
         self._fed.extend(obstacles)
+        self._wake.set()
+
+    def drifted(self, drone: str, t: float, position: np.ndarray, velocity: np.ndarray) -> None:
+        """The monitor: ``drone`` measured ``position`` and ``velocity`` (fleet frame) at plan
+        time ``t``, off its plan by more than the drift threshold: replanned from its measured
+        state (once per :data:`DRIFT_QUIET` s of mission time per drone)."""
+        now = self._mission_time()
+        if now is None or now < 0.0 or t < self.ctx.mission_start:
+            return  # the climb and the transition come before the mission: not replanned
+        if drone in self._drifts or now < self._quiet_until.get(drone, -math.inf):
+            return
+        self._drifts[drone] = Drift(t, np.asarray(position, float), np.asarray(velocity, float))
         self._wake.set()
 
     def _mission_time(self) -> float | None:
@@ -82,7 +126,11 @@ class Replanner:
                 if fed:
                     ctx.mission = with_obstacles(ctx.mission, fed)
                     names += [o.id for o in fed]
-                await self._replan(", ".join(dict.fromkeys(names)), now)
+                label = ", ".join(dict.fromkeys(names))
+                await self._replan(label, f"{label} appeared at t = {now:.2f} s", now)
+                continue
+            if now is not None and self._drifts:
+                await self._replan_drifts(now)
                 continue
             self._wake.clear()
             with contextlib.suppress(TimeoutError):
@@ -99,7 +147,7 @@ class Replanner:
         return max(REPLAN_LEAD, wall * ctx.config.speed_factor) + ctx.stream.max_lead
 
     async def _kept(
-        self, names: str, appear: float, now: float, t_switch: float, mission_plan: Plan
+        self, names: str, head: str, now: float, t_switch: float, mission_plan: Plan
     ) -> bool:
         """Whether the plan flown stays certified against the world known ``now`` from
         ``t_switch`` on (then it is kept, and said); times the exact check either way."""
@@ -115,23 +163,59 @@ class Replanner:
                 "replan", None, appeared=names, t_switch=t_switch, ok=True, kept=True, ms=ms
             )
             ctx.say(
-                f"{names} appeared at t = {appear:.2f} s: the plan flown stays certified "
-                f"(checked in {ms:.0f} ms), not replanned"
+                f"{head}: the plan flown stays certified (checked in {ms:.0f} ms), not replanned"
             )
             ctx.known_at = now
         return kept
 
-    async def _replan(self, names: str, appear: float) -> None:
+    async def _replan_drifts(self, now: float) -> None:
+        """Replan the drones off their plans from their measured states (the others from
+        their plans): a deviation measured at plan time ``t`` is carried to the switch
+        instant (:func:`drift_state`)."""
+        drifts, self._drifts = self._drifts, {}
+        ctx = self.ctx
+        assert ctx.plan is not None
+        plan, start = ctx.plan, ctx.mission_start
+        for d in drifts:
+            self._quiet_until[d] = now + DRIFT_QUIET
+        off = ", ".join(
+            f"{d} {np.linalg.norm(x.position - plan.trajectory(d).position(x.t)):.2f} m"
+            for d, x in drifts.items()
+        )
+        label = ", ".join(drifts)
+        head = f"off their plans at t = {now:.2f} s: {off}"
+
+        lim = ctx.mission.limits
+        v_max, a_max = np.asarray(lim.v_max, float), np.asarray(lim.a_max, float)
+
+        def states(t_switch: float) -> dict[str, State]:
+            return {
+                d: drift_state(plan.trajectory(d), x, start + t_switch, v_max, a_max)
+                for d, x in drifts.items()
+            }
+
+        await self._replan(label, head, now, states, kind="drifted")
+
+    async def _replan(
+        self,
+        names: str,
+        head: str,
+        appear: float,
+        states: Callable[[float], Mapping[str, State]] | None = None,
+        kind: str = "appeared",
+    ) -> None:
+        """Replan the fleet for ``head`` (what happened, said and logged with ``names`` as
+        ``kind``); ``states``: the measured states of drones off their plans, per switch."""
         ctx = self.ctx
         assert ctx.plan is not None and ctx.stream is not None
         now = self._mission_time() or appear
         t_switch = now + self._lead(self.last_duration or ctx.plan_seconds)
         mission_plan = since(ctx.plan, ctx.mission_start)
         if t_switch > mission_plan.t_end - 0.5:
-            ctx.say(f"{names} appeared at t = {appear:.2f} s, after the plan's end: not replanned")
+            ctx.say(f"{head}, too near the plan's end: not replanned")
             return
         started = time.monotonic()
-        if await self._kept(names, appear, now, t_switch, mission_plan):
+        if states is None and await self._kept(names, head, now, t_switch, mission_plan):
             return
         # a failed try, then a switch a little later (a local planner, other directions);
         # only instants that leave the plan half a second
@@ -142,13 +226,13 @@ class Replanner:
             ctx.mission,
             mission_plan,
             switches,
+            states_at=states,
             tracking_tolerance=ctx.tracking_tolerance,
             known_at=now,
         )
         t_switch = result.t_switch
         self.last_duration = time.monotonic() - started
         ms = 1000 * self.last_duration
-        head = f"{names} appeared at t = {appear:.2f} s"
         if result.plan is None:
             why = result.piece.reason or "no certified plan"
             ctx.log.write("replan", None, appeared=names, t_switch=t_switch, ok=False, why=why)
@@ -162,11 +246,8 @@ class Replanner:
             await self._brake(names, f"{head}: no certified replan in time ({late})")
             return
         self.replans += 1
-        self._switched("replan", full, names, now, t_switch, ms)
-        ctx.say(
-            f"replanned: {names} appeared at t = {appear:.2f} s; certified in {ms:.0f} ms, "
-            f"switched at t = {t_switch:.2f} s"
-        )
+        self._switched("replan", full, names, now, t_switch, ms, cause=kind)
+        ctx.say(f"replanned: {head}; certified in {ms:.0f} ms, switched at t = {t_switch:.2f} s")
 
     def _switched(
         self,
