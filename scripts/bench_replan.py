@@ -5,8 +5,9 @@ first plan of the same mission, as a markdown table with the machine and the com
 
 Missions: the paper's example 1 planned at t = 0 with the obstacles known then and replanned
 at 5.6 s (walker1 appears; the paper: 146 ms), and the first 10 drones of swap16 and all of
-swap50 replanned half way with nothing new (the cost of a replan itself). Cold: no warm start
-(not built yet).
+swap50 replanned half way with nothing new (the cost of a replan itself). Warm: a replan as the
+service makes it (started from the plan flown; the straight lines only if that finds none);
+cold: the same piece planned from the straight lines alone. Both include the exact check.
 
     python scripts/bench_replan.py
     python scripts/bench_replan.py --repeat 3
@@ -30,7 +31,7 @@ sys.path.insert(0, str(ROOT))
 from gcs_bezier.bench import machine_line  # noqa: E402
 from gcs_bezier.mission import Mission, parse_mission  # noqa: E402
 from gcs_bezier.planner.fleet import plan_mission  # noqa: E402
-from gcs_bezier.planner.replan import replan, world_at  # noqa: E402
+from gcs_bezier.planner.replan import from_switch, replan, world_at  # noqa: E402
 
 
 def _mission(name: str, drones: int | None = None) -> Mission:
@@ -60,17 +61,23 @@ def main(argv: list[str] | None = None) -> int:
     ]
     print(machine_line())
     print(f"`{shlex.join(['python', 'scripts/bench_replan.py', *sys.argv[1:]])}`\n")
-    print("| mission | drones | t_switch [s] | first plan median [ms] | replan median [ms] "
-          "| replan max [ms] | replan certified |")  # fmt: skip
-    print("|---|---|---|---|---|---|---|")
+    print(
+        "| mission | drones | t_switch [s] | first plan median [ms] | warm replan median [ms] "
+        "| warm max [ms] | warm certified | cold replan median [ms] | cold certified |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|")
     for name, m, t_s in cases:
         m0 = world_at(m, 0.0)
         first_med, _, r0 = _timed(lambda m0=m0: plan_mission(m0), args.repeat)
         assert r0.plan is not None, r0.reason
         t_s = t_s if t_s is not None else 0.5 * r0.plan.t_end
         med, worst, r = _timed(lambda m=m, r0=r0, t_s=t_s: replan(m, r0.plan, t_s), args.repeat)
+        cold_med, _, c = _timed(
+            lambda m=m, r0=r0, t_s=t_s: plan_mission(from_switch(m, r0.plan, t_s)), args.repeat
+        )
         print(f"| {name} | {len(m.drones)} | {t_s:.2f} | {first_med * 1000:.1f} | "
-              f"{med * 1000:.1f} | {worst * 1000:.1f} | {'yes' if r.plan else 'no'} |")  # fmt: skip
+              f"{med * 1000:.1f} | {worst * 1000:.1f} | {'yes' if r.plan else 'no'} | "
+              f"{cold_med * 1000:.1f} | {'yes' if c.certified else 'no'} |")  # fmt: skip
     return 0
 
 

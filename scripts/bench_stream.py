@@ -14,8 +14,14 @@ and -> last send returned), missed deadlines, and this process's CPU use over th
 window (``time.process_time`` over wall time, one core = 100%), as a markdown table with the
 machine and the command.
 
+With ``--replan MISSION`` (an example's name), that mission is replanned half way, back to
+back, in a worker thread during the measured window, as the service replans in flight
+(``asyncio.to_thread``): the ticks' lateness then shows what planning on another thread of
+the same process costs the stream (the replans share its interpreter).
+
     python scripts/bench_stream.py                     # 50 vehicles, 50 Hz, 20 s
     python scripts/bench_stream.py --vehicles 10 --duration 5
+    python scripts/bench_stream.py --vehicles 10 --replan swap50
 """
 
 from __future__ import annotations
@@ -84,7 +90,9 @@ async def bench(args: argparse.Namespace, base: int) -> dict[str, float]:
         stream.start()
         c0, w0 = time.process_time(), time.monotonic()
         task = asyncio.create_task(stream.run(until=w0 + args.duration))
+        replans = asyncio.create_task(_replan_load(args.replan, task)) if args.replan else None
         await task
+        n_replans = await replans if replans is not None else 0
         cpu = (time.process_time() - c0) / (time.monotonic() - w0)
         st = stream.stats()
         flying = sum(
@@ -103,9 +111,29 @@ async def bench(args: argparse.Namespace, base: int) -> dict[str, float]:
             "errors": sum(st.errors.values()),
             "armed": armed,
             "flying": flying,
+            "replans": n_replans,
         }
     finally:
         await asyncio.gather(*(link.close() for link in links), return_exceptions=True)
+
+
+async def _replan_load(name: str, stream: asyncio.Task[None]) -> int:
+    """Replan example ``name`` half way, back to back in a worker thread, until ``stream``
+    ends; the number of replans."""
+    import yaml
+
+    from gcs_bezier.mission import parse_mission
+    from gcs_bezier.planner.fleet import plan_mission
+    from gcs_bezier.planner.replan import replan
+
+    mission = parse_mission(yaml.safe_load((ROOT / "examples" / f"{name}.yaml").read_text()))
+    first = plan_mission(mission).plan
+    assert first is not None
+    count = 0
+    while not stream.done():
+        await asyncio.to_thread(replan, mission, first, 0.5 * first.t_end)
+        count += 1
+    return count
 
 
 def main() -> int:
@@ -114,6 +142,7 @@ def main() -> int:
     ap.add_argument("--rate", type=float, default=50.0, help="setpoints per second per drone")
     ap.add_argument("--duration", type=float, default=20.0, help="measured wall seconds")
     ap.add_argument("--warmup", type=float, default=4.0, help="wall s of start hold + arming")
+    ap.add_argument("--replan", metavar="EXAMPLE", help="replan this example meanwhile")
     args = ap.parse_args()
     n = args.vehicles
     base = free_port_block(n)
@@ -140,16 +169,18 @@ def main() -> int:
     print()
     print(
         "| vehicles | rate | measured | ticks | missed | lateness p50 | p99 | max "
-        "| last send p50 | p99 | CPU (one core = 100%) | setpoints | errors | armed | flying |"
+        "| last send p50 | p99 | CPU (one core = 100%) | setpoints | errors | armed | flying "
+        "| replans meanwhile |"
     )
-    print("|" + "---|" * 15)
+    print("|" + "---|" * 16)
     ms = 1000.0
     print(
         f"| {n} | {args.rate:g} Hz | {args.duration:g} s | {res['ticks']} | {res['missed']} "
         f"| {res['p50'] * ms:.2f} ms | {res['p99'] * ms:.2f} ms | {res['max'] * ms:.2f} ms "
         f"| {res['p50_last'] * ms:.2f} ms | {res['p99_last'] * ms:.2f} ms "
         f"| {res['cpu'] * 100:.0f}% | {res['setpoints']} | {res['errors']} "
-        f"| {res['armed']}/{n} | {res['flying']}/{n} |"
+        f"| {res['armed']}/{n} | {res['flying']}/{n} "
+        f"| {res['replans']} {args.replan or ''} |"
     )
     ok = res["p99"] < 0.005 and res["cpu"] < 0.5
     print()

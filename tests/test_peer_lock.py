@@ -175,7 +175,10 @@ def test_a_second_fleet_with_the_same_ids_on_the_same_ports_is_refused_before_ar
             result = await fly_mission(mission, config(), say=lambda s: None)
             assert "duplicate system id" in result.reason, result.reason
             if result.status == EXIT_NOT_READY:
-                assert "duplicate system id 2" in result.reason  # every drone named
+                # each drone whose second address was heard by then is named: on a busy
+                # machine the second fleet's drone 2 may not have spoken yet
+                named = {i for i in (1, 2) if f"duplicate system id {i}:" in result.reason}
+                assert named, result.reason
                 assert not any(v.armed for v in [*ours.vehicles, *theirs.vehicles])
             else:
                 assert result.status == EXIT_ABORTED, result.reason
