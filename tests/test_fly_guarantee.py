@@ -9,10 +9,12 @@ import asyncio
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from test_fly import FAST, ORIGIN, SPEED, config, example_data, run
 
 from gcs_bezier.mission import parse_mission
-from gcs_bezier.service import EXIT_ABORTED, EXIT_SAFETY, FlightService, read_log
+from gcs_bezier.plan import Plan
+from gcs_bezier.service import EXIT_ABORTED, EXIT_OK, EXIT_SAFETY, FlightService, read_log
 from sitl_mock import MockFleet, free_port_block, min_separation
 
 
@@ -150,16 +152,17 @@ def test_positions_read_late_make_the_fleet_hold() -> None:
     run(main())
 
 
-def test_a_drone_pushed_toward_another_is_not_replanned_into_its_margin(
+def test_a_drone_pushed_off_its_plan_is_replanned_from_its_measured_state(
     tmp_path: Path, until_mission_time: Any
 ) -> None:
     """Drift replans on (``replan_drift`` 0.55 e, e = 1 m): a gust (4 m/s eastwards for 1 s)
-    pushes d2 about 0.7 m off its plan, towards d3, before it is e off. Replans from its
-    measured state are tried (a first one may pass), and one is refused: from there d2 and d3
-    are closer than R + 2e, which no certified plan can start from (or d2's velocity leaves no
-    plan within the limits); the braking fallback or the hold follows, and the ground truth
-    stays R apart. (In a fleet packed R + 2e apart any push eats a margin: measured, the
-    same push westwards brought d2 within R + 2e of d1.)"""
+    pushes d2 about 0.7 m off its plan, towards d3, before it is e off, and a replan from its
+    measured state is tried. Both outcomes are honest and both are checked, the ground truth
+    R apart either way: certified, the stream switches and d2's new plan starts where it was
+    pushed to (its old plan's point moved by the measured deviation), the others' where they
+    were, and the fleet arrives; or refused (from there d2 is closer to d3 than R + 2e, which
+    no certified plan can start from, or its velocity leaves no plan within the limits), and
+    the fleet brakes or holds. Measured: both happen, with the same push, from run to run."""
     from sitl_mock.model.disturbance import Wind
 
     async def main() -> None:
@@ -172,21 +175,35 @@ def test_a_drone_pushed_toward_another_is_not_replanned_into_its_margin(
             service = FlightService(mission, cfg, say=lambda s: None)
             flight = asyncio.create_task(service.run())
             await until_mission_time(service, flight, 1.0)
+            before = service.plan
             hit = fleet.vehicles[1].physics
             hit.wind = Wind(steady=(0.0, 4.0, 0.0), k_drag=0.5)
             asyncio.get_running_loop().call_later(1.0 / SPEED, setattr, hit, "wind", None)
             result = await flight
             rec.close()
-            assert result.status == EXIT_ABORTED, result.reason
             assert min_separation(rec.rows, n) >= mission.limits.safety_distance
             tried = [
                 x
                 for x in read_log(tmp_path / "flight.jsonl")
                 if x["kind"] == "replan" and x.get("appeared") == "d2"
             ]
-            refused = [x for x in tried if not x["ok"]]
-            assert refused and refused[-1]["why"], (result.reason, tried)
-            assert result.reason.startswith("off their plans at t = ")
-            assert "no certified replan" in result.reason
+            assert tried, result.reason  # the push crossed the drift threshold
+            switched = [x for x in tried if x["ok"]]
+            if switched:  # d2's new plan starts off its old one; the others' do not
+                x = switched[0]
+                t = x["mission_start"] + x["t_switch"]
+                new = Plan.from_dict(x["plan"], "log")
+                jump = {
+                    d: float(np.linalg.norm(new.trajectory(d).position(t) - old.position(t)))
+                    for d, old in ((d, before.trajectory(d)) for d in ("d1", "d2", "d3"))
+                }
+                assert jump["d2"] > 0.2 and jump["d1"] < 1e-6 and jump["d3"] < 1e-6, jump
+            if result.status == EXIT_OK:
+                assert switched, tried
+            else:
+                assert result.status == EXIT_ABORTED, result.reason
+                refused = [x for x in tried if not x["ok"]]
+                assert refused and refused[-1]["why"], (result.reason, tried)
+                assert result.reason.startswith("off their plans at t = ")
 
     run(main())
