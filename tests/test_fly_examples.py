@@ -37,8 +37,13 @@ from sitl_mock import MockFleet, free_port_block, min_separation
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 WIND = {"steady": (1.5, -1.0, 0.0), "gust_sigma": 0.5}  # m/s: a light breeze, gusty
 SPEED = 2.0  # slower than the other flight tests: e is 0.6 m, not their 1.0 m
-#: sim s per wall s where 2 is too fast for one core: 50 vehicles and the service share one
-SPEED_BY_SIZE = {("swap50", "px4"): 0.75, ("swap50", "ardupilot"): 0.5}
+#: sim s per wall s where 2 is too fast for one core (the ArduCopter model and its TCP links
+#: cost more than PX4's)
+SPEED_BY_SIZE = {
+    ("swap16", "ardupilot"): 1.0,  # at 2x beside another test process: held, 0.73 m off
+    ("swap50", "px4"): 0.75,
+    ("swap50", "ardupilot"): 0.5,
+}
 SPAWN_AT_START = ("swap16", "swap50")
 PULL_IN = 3.0  # m a vehicle is spawned inwards of one already below its start position
 BUDGET = 0.6  # m, the tracking budget e of every flight here

@@ -17,7 +17,7 @@ from gcs_bezier.checker import check_plan
 from gcs_bezier.mission import parse_mission
 from gcs_bezier.planner.fleet import plan_mission
 from gcs_bezier.planner.replan import world_at
-from gcs_bezier.service import EXIT_ABORTED, EXIT_OK, FlightService, read_log
+from gcs_bezier.service import EXIT_ABORTED, EXIT_OK, FlightConfig, FlightService, read_log
 from sitl_mock import MockFleet, free_port_block, min_separation
 
 RADIUS = 0.6  # m
@@ -119,7 +119,8 @@ def test_no_certified_replan_holds_the_fleet(tmp_path: Path) -> None:
         for i, dr in enumerate(mission.drones):
             row, stop = final[i + 1], brake["stops"][dr.id]
             assert math.dist((row.north, row.east, row.down), stop) < 0.5, (dr.id, stop)
-            assert math.hypot(row.vn, row.ve, row.vd) < 0.2, dr.id
+            # at rest as the service's hold watch means it (it waits for that before it ends)
+            assert math.hypot(row.vn, row.ve, row.vd) <= FlightConfig().max_start_speed, dr.id
         d1 = mission.drones[0]  # short of its goal: it did not arrive
         assert math.dist(brake["stops"][d1.id], d1.goal.position) > RADIUS + 1.0
 

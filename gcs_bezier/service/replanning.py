@@ -116,6 +116,7 @@ class Replanner:
         """Until the flight holds (cancelled at its end)."""
         ctx = self.ctx
         pending = list(self.instants)
+        await self._rehearse()
         while not ctx.aborted:
             now = self._mission_time()
             due = [t for t in pending if now is not None and now >= t]
@@ -136,6 +137,27 @@ class Replanner:
             with contextlib.suppress(TimeoutError):
                 async with asyncio.timeout(POLL):
                     await self._wake.wait()
+
+    async def _rehearse(self) -> None:
+        """One replan of the plan flown, half way through it, planned and thrown away at the
+        start: the first real replan's switch lead is then learnt from a replan's own time,
+        not from the mission plan's (a minimum-time search of many solves: on ten drones its
+        time, four times over and sped up, put the switch seconds ahead)."""
+        ctx = self.ctx
+        now = self._mission_time()
+        if ctx.plan is None or now is None:
+            return
+        mission_plan = since(ctx.plan, ctx.mission_start)
+        t = max(now + 1.0, 0.5 * mission_plan.t_end)
+        if t > mission_plan.t_end - 1.0:
+            return
+        started = time.monotonic()
+        e = ctx.tracking_tolerance
+        await asyncio.to_thread(
+            replan_first, ctx.mission, mission_plan, [t], tracking_tolerance=e, known_at=now
+        )
+        if not self.last_duration:  # a real replan that finished meanwhile knows better
+            self.last_duration = time.monotonic() - started
 
     def _lead(self, expected: float) -> float:
         """Sim s from now to a switch instant for a computation expected to take ``expected``
