@@ -12,11 +12,10 @@ The two small examples start from a grid of vehicles on the ground, so their fli
 the transition to the mission's start states; the swaps start from vehicles spawned below
 their start positions (swap50's upper layer 3 m inwards of the lower one, which is right
 below it), so that their flights are the mission, not a long transition. swap50 puts 50 mock
-vehicles and the service in one process: it is flown slower than real time (PX4 0.75x,
-ArduCopter, whose model and TCP links cost more, 0.5x), where one core keeps up, alone: it is
+vehicles and the service in one process: it is flown at half real time (both models;
+PX4 at 0.75x strayed 0.61 m, past e, on a quiet machine), where one core keeps up, alone: it is
 marked ``large`` and flown by ``make test-large``, not by ``make test`` (its two flights take
-3 min of a core, and beside another test process they fall behind: measured, PX4 at 0.75x
-held the fleet at d17 0.64 m off its plan)."""
+nearly 4 min of a core, and beside another test process they fall behind)."""
 
 from __future__ import annotations
 
@@ -41,7 +40,7 @@ SPEED = 2.0  # slower than the other flight tests: e is 0.6 m, not their 1.0 m
 #: cost more than PX4's)
 SPEED_BY_SIZE = {
     ("swap16", "ardupilot"): 1.0,  # at 2x beside another test process: held, 0.73 m off
-    ("swap50", "px4"): 0.75,
+    ("swap50", "px4"): 0.5,
     ("swap50", "ardupilot"): 0.5,
 }
 SPAWN_AT_START = ("swap16", "swap50")

@@ -400,9 +400,12 @@ def test_ctrl_c_holds_and_a_second_one_exits_at_once(hits: int) -> None:
             )
             while not any("mission clock started" in line for line in lines):
                 await asyncio.sleep(0.01)
-            for _ in range(hits):
+            for k in range(hits):
                 os.kill(os.getpid(), signal.SIGINT)
-                await asyncio.sleep(0)
+                # as an operator presses it again: after the first was taken (two signals that
+                # arrive before the loop reads them are one to Python, on a busy machine)
+                while k == 0 and not any("operator stopped" in line for line in lines):
+                    await asyncio.sleep(0.001)
             if hits == 1:
                 result = await flight
                 assert result.status == EXIT_INTERRUPTED
