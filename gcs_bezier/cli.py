@@ -903,17 +903,18 @@ def _with_defaults(mission: Mission, defaults: dict[str, Any]) -> Mission:
     from .mission import mission_to_dict, parse_mission
 
     data = mission_to_dict(mission)
-    said = []
+    missing, used = [], []
     if mission.origin is None and "origin" in defaults:
         data["origin"] = defaults["origin"]
-        said.append("origin {lat}, {lon}, {alt} m".format(**defaults["origin"]))
+        missing.append("origin")
+        used.append("origin {lat}, {lon}, {alt} m".format(**defaults["origin"]))
     if mission.limits.tracking_tolerance is None and "tracking_tolerance" in defaults:
         data["limits"]["tracking_tolerance"] = defaults["tracking_tolerance"]
-        said.append(f"tracking budget e = {defaults['tracking_tolerance']:g} m")
-    if not said:
+        missing.append("tracking budget")
+        used.append(f"tracking budget e = {defaults['tracking_tolerance']:g} m")
+    if not missing:
         return mission
-    print(f"demo: the mission gives no {' and no '.join(s.split()[0] for s in said)}: "
-          f"using {'; '.join(said)}")  # fmt: skip
+    print(f"demo: the mission gives no {' and no '.join(missing)}: using {'; '.join(used)}")
     return parse_mission(data, mission.name)
 
 

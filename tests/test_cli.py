@@ -468,7 +468,8 @@ def test_demo_scenario_paper_ex1_replans_in_flight_and_draws_the_replans(
     status = cli.main(["demo", "--scenario", "paper-ex1", "--out", str(out_dir)])
     out = capsys.readouterr().out
     assert status == 0, out[-2000:]
-    assert "using origin" in out and "tracking budget e = 0.3 m" in out
+    assert "gives no origin and no tracking budget: using origin" in out
+    assert "tracking budget e = 0.3 m" in out
     assert len(re.findall(r"replanned: walker[12] appeared", out)) == 2
     sep = float(re.search(r"ground truth \(the mock\) ([0-9.]+) m", out).group(1))
     assert sep >= 2.0
