@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pytest
 from test_fly import FAST, ORIGIN, SPEED, config, example_data, run
 
 from gcs_bezier.checker import check_plan
@@ -89,25 +90,48 @@ def test_an_obstacle_that_appears_is_replanned_for_in_flight(tmp_path: Path) -> 
     run(main(), timeout=60.0)
 
 
-def test_no_certified_replan_holds_the_fleet(tmp_path: Path) -> None:
+@pytest.mark.parametrize("flavor", ["px4", "ardupilot"])
+def test_no_certified_replan_holds_the_fleet(tmp_path: Path, flavor: str) -> None:
     """The sphere appears over d1's goal: no replan can be certified any more, so the fleet
     brakes on a certified braking plan (logged, said), stops short of the sphere, R apart, and
-    then holds there (exit 4: an abort, not an arrival; the reason says so)."""
+    then holds there (exit 4: an abort, not an arrival; the reason says so); on both fitted
+    vehicle models, each held in its own hold mode."""
+    from test_fly_faults import ARDUPILOT_SPEED, ardupilot_fleet
 
     async def main() -> None:
         n = 3
-        port = free_port_block(n)
+        px4 = flavor == "px4"
+        port = free_port_block(n, step=1 if px4 else 10)
         mission, center, _ = _with_balloon(port, n, None)
+        if not px4:  # ArduPilot SITL's TCP links (5760 + 10 i style)
+            mission = mission.model_copy(
+                update={
+                    "drones": [
+                        d.model_copy(update={"link": f"tcp://127.0.0.1:{port + 10 * i}"})
+                        for i, d in enumerate(mission.drones)
+                    ]
+                }
+            )
         lines: list[str] = []
-        async with MockFleet(n, speed_factor=SPEED, base_port=port, origin=ORIGIN, **FAST) as fleet:
+        fleet_cm = (
+            MockFleet(n, speed_factor=SPEED, base_port=port, origin=ORIGIN, **FAST)
+            if px4
+            else ardupilot_fleet(n, port)
+        )
+        hold = "AUTO.LOITER" if px4 else "BRAKE"
+        async with fleet_cm as fleet:
             rec = fleet.record(rate=25)
-            result = await FlightService(mission, config(log_dir=tmp_path), say=lines.append).run()
+            speed = SPEED if px4 else ARDUPILOT_SPEED
+            cfg = config(log_dir=tmp_path, speed_factor=speed)
+            result = await FlightService(mission, cfg, say=lines.append).run()
             rec.close()
             assert result.status == EXIT_ABORTED, result.reason
             assert "balloon appeared" in result.reason and "no certified replan" in result.reason
             assert "braked (certified): every drone at rest" in result.reason, result.reason
             assert any("braking, certified" in line and "stopping by" in line for line in lines)
-            assert all(v.armed and v.mode == "AUTO.LOITER" for v in fleet.vehicles)
+            assert all(v.armed and v.mode == hold for v in fleet.vehicles), [
+                v.mode for v in fleet.vehicles
+            ]
             for row in rec.rows:
                 assert math.dist((row.north, row.east, row.down), center) >= RADIUS
             assert min_separation(rec.rows, n) >= mission.limits.safety_distance
