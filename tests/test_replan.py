@@ -124,7 +124,7 @@ def test_a_warm_start_from_the_plan_flown_finds_replans_the_straight_lines_miss(
                 assert check_plan(r.plan, world, tracking_tolerance=e).ok
         warm += w.certified
         cold += c.certified
-    assert warm > cold, (warm, cold)  # measured: 16 and 11 of 18
+    assert warm > cold, (warm, cold)  # measured: 16 and 11 of 19
 
 
 def test_a_drone_off_its_plan_replans_from_its_measured_state(
