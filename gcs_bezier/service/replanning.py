@@ -239,35 +239,22 @@ class Replanner:
         started = time.monotonic()
         if states is None and await self._kept(names, head, now, t_switch, mission_plan):
             return
-        # a failed try, then a switch a little later (a local planner, other directions),
-        # each attempt's switch led from when it starts: retries must not eat the lead of the
-        # first (a failed attempt costs a warm and a cold plan); only instants that leave the
-        # plan half a second
-        result = None
-        for k in range(RETRIES + 1):
-            if k:
-                later = (self._mission_time() or now) + self._lead(self.last_duration)
-                t_switch = max(t_switch + RETRY_STEP, later)
-            if t_switch > mission_plan.t_end - 0.5:
-                break
-            tried = time.monotonic()
-            result = await asyncio.to_thread(
-                replan_first,
-                ctx.mission,
-                mission_plan,
-                [t_switch],
-                states_at=states,
-                tracking_tolerance=ctx.tracking_tolerance,
-                known_at=now,
-            )
-            self.last_duration = time.monotonic() - tried
-            if result.plan is not None:
-                break
-        ms = 1000 * (time.monotonic() - started)
-        if result is None:
-            await self._brake(names, f"{head}: no time left for a replan before the plan's end")
-            return
+        # a failed try, then a switch a little later (a local planner, other directions);
+        # only instants that leave the plan half a second
+        switches = [t_switch + RETRY_STEP * k for k in range(RETRIES + 1)]
+        switches = [t for t in switches if t <= mission_plan.t_end - 0.5]
+        result = await asyncio.to_thread(
+            replan_first,
+            ctx.mission,
+            mission_plan,
+            switches,
+            states_at=states,
+            tracking_tolerance=ctx.tracking_tolerance,
+            known_at=now,
+        )
         t_switch = result.t_switch
+        self.last_duration = time.monotonic() - started
+        ms = 1000 * self.last_duration
         if result.plan is None:
             why = result.piece.reason or "no certified plan"
             ctx.log.write("replan", None, appeared=names, t_switch=t_switch, ok=False, why=why)
