@@ -425,19 +425,16 @@ class FlightService:
         self._check_at_start()
         if ctx.aborted:
             return False
-        replanner = self.replanner
-        live = self._feed is not None or self._traffic is not None or ctx.on_drift is not None
-        replans = bool(replanner.instants or live) and not ctx.resumed
-        if replans:
-            await replanner.rehearse()  # the fleet holds its start meanwhile
-            if ctx.aborted:
-                return False
         ctx.stream.start()
         ctx.monitoring = True
         for a in ctx.agents:
             a.set_stage(Stage.FOLLOWING)
         ctx.say(f"mission clock started ({ctx.plan.t_end:.2f} s of plan)")
-        task = asyncio.create_task(replanner.run(), name="replanner") if replans else None
+        replanner = self.replanner
+        task = None
+        live = self._feed is not None or self._traffic is not None or ctx.on_drift is not None
+        if (replanner.instants or live) and not ctx.resumed:
+            task = asyncio.create_task(replanner.run(), name="replanner")
         try:
             while not ctx.stream.finished and not ctx.aborted:
                 await ctx.sleep_sim(0.1)

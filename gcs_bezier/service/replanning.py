@@ -43,7 +43,6 @@ RETRIES = 3  # replans tried with a later switch when one finds no certified pla
 RETRY_STEP = 0.1  # sim s later each time
 BRAKE_SETTLE = 0.3  # sim s after the last drone is at rest in the braking plan: then hold
 BRAKE_HOLD = 2.0  # sim s the braking plan holds the stops after that (the stream runs on)
-MIN_REHEARSAL = 1.0  # s of mission plan half of which a rehearsed replan needs left
 DRIFT_QUIET = 1.0  # mission s after a drift replan before the same drone may trigger another
 
 
@@ -117,6 +116,7 @@ class Replanner:
         """Until the flight holds (cancelled at its end)."""
         ctx = self.ctx
         pending = list(self.instants)
+        await self._rehearse()
         while not ctx.aborted:
             now = self._mission_time()
             due = [t for t in pending if now is not None and now >= t]
@@ -138,26 +138,26 @@ class Replanner:
                 async with asyncio.timeout(POLL):
                     await self._wake.wait()
 
-    async def rehearse(self) -> None:
-        """One replan of the plan to fly, half way through it, planned and thrown away while
-        the fleet still holds its start (before the mission clock starts, so that it takes no
-        time from the stream once the drones move): the first real replan's switch lead is
-        then learnt from a replan's own time, not from the mission plan's (a minimum-time
-        search of many solves: on ten drones its time, four times over and sped up, put the
-        switch seconds ahead)."""
+    async def _rehearse(self) -> None:
+        """One replan of the plan flown, half way through it, planned and thrown away at the
+        start: the first real replan's switch lead is then learnt from a replan's own time,
+        not from the mission plan's (a minimum-time search of many solves: on ten drones its
+        time, four times over and sped up, put the switch seconds ahead)."""
         ctx = self.ctx
-        if ctx.plan is None:
+        now = self._mission_time()
+        if ctx.plan is None or now is None:
             return
         mission_plan = since(ctx.plan, ctx.mission_start)
-        t = 0.5 * mission_plan.t_end
-        if t < MIN_REHEARSAL:
+        t = max(now + 1.0, 0.5 * mission_plan.t_end)
+        if t > mission_plan.t_end - 1.0:
             return
         started = time.monotonic()
         e = ctx.tracking_tolerance
         await asyncio.to_thread(
-            replan_first, ctx.mission, mission_plan, [t], tracking_tolerance=e, known_at=0.0
+            replan_first, ctx.mission, mission_plan, [t], tracking_tolerance=e, known_at=now
         )
-        self.last_duration = time.monotonic() - started
+        if not self.last_duration:  # a real replan that finished meanwhile knows better
+            self.last_duration = time.monotonic() - started
 
     def _lead(self, expected: float) -> float:
         """Sim s from now to a switch instant for a computation expected to take ``expected``
