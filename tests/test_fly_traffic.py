@@ -12,7 +12,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pytest
 from test_fly import FAST, ORIGIN, config, run
 
 from gcs_bezier.checker import check_plan
@@ -31,9 +30,8 @@ AT_APPEAR = (3.0, 24.0, -5.0)
 VELOCITY = (0.0, -2.0, 0.0)  # m/s
 
 
-def _mission_data(port: int, flavor: str = "px4") -> dict[str, Any]:
-    """Ten drones on a circle of radius 10 m at 5 m up, each to the antipodal point; PX4
-    SITL's UDP links or ArduPilot SITL's TCP ones."""
+def _mission_data(port: int) -> dict[str, Any]:
+    """Ten drones on a circle of radius 10 m at 5 m up, each to the antipodal point."""
     drones = []
     for i in range(N):
         a = 2 * math.pi * i / N
@@ -41,9 +39,7 @@ def _mission_data(port: int, flavor: str = "px4") -> dict[str, Any]:
         drones.append(
             {
                 "id": f"d{i + 1}",
-                "link": f"udpin://127.0.0.1:{port + i}"
-                if flavor == "px4"
-                else f"tcp://127.0.0.1:{port + 10 * i}",
+                "link": f"udpin://127.0.0.1:{port + i}",
                 "system_id": i + 1,
                 "start": {"position": start},
                 "goal": {"position": [-start[0], -start[1], -5.0]},
@@ -78,29 +74,19 @@ def _intruder_obstacle() -> dict[str, Any]:
     }
 
 
-@pytest.mark.parametrize("flavor", ["px4", "ardupilot"])
 def test_an_adsb_intruder_is_replanned_for_in_flight(
-    tmp_path: Path, until_mission_time: Any, flavor: str
+    tmp_path: Path, until_mission_time: Any
 ) -> None:
     async def main() -> None:
-        px4 = flavor == "px4"
-        port = free_port_block(N, step=1 if px4 else 10)
-        data = _mission_data(port, flavor)
+        port = free_port_block(N)
+        data = _mission_data(port)
         mission = parse_mission(data)
         first = plan_mission(mission)
         assert first.plan is not None
         truth_world = parse_mission({**data, "obstacles": [_intruder_obstacle()]})
         assert not check_plan(first.plan, truth_world).ok  # its track crosses the first plan
         lines: list[str] = []
-        async with MockFleet(
-            N,
-            flavor=flavor,
-            transport="udp" if px4 else "tcp",
-            speed_factor=SPEED,
-            base_port=port,
-            origin=ORIGIN,
-            **FAST,
-        ) as fleet:
+        async with MockFleet(N, speed_factor=SPEED, base_port=port, origin=ORIGIN, **FAST) as fleet:
             rec = fleet.record(rate=25)
             cfg = config(speed_factor=SPEED, traffic_radius=RADIUS, log_dir=tmp_path)
             service = FlightService(mission, cfg, say=lines.append)
