@@ -29,8 +29,12 @@ test: $(STAMP)
 test-large: $(STAMP)
 	$(BIN)/python -m pytest -q -m large
 
+# The planner's table, then ours against the baselines (nlp, grid:1, ipopt; the ipopt one
+# needs the bench extra, installed here).
 bench: $(STAMP)
+	$(BIN)/python -m pip install --quiet -e '.[bench]'
 	$(BIN)/python scripts/bench_planner.py
+	$(BIN)/python scripts/bench_baselines.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .hypothesis out

@@ -16,7 +16,7 @@ import math
 import os
 import re
 from collections.abc import Sequence
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, ClassVar, Literal
 
 import numpy as np
 import yaml
@@ -210,6 +210,13 @@ class PlannerConfig(_Model):
     constraints: Annotated[str, Strict()] = "adaptive"
     max_iterations: Int = Field(default=30, ge=1, le=1000)
     tolerance: Num = Field(default=1e-3, gt=0.0, le=lim.MAX_POSITION)
+    #: ``qp`` (ours), or a baseline to compare with: ``nlp``, ``grid:DT``, ``ipopt[:DT]``
+    method: Annotated[str, Strict()] = "qp"
+
+    #: the planners ``method`` selects (``grid`` needs ``:DT``, ``ipopt`` takes one)
+    METHODS: ClassVar[tuple[str, ...]] = ("qp", "nlp", "grid", "ipopt")
+    #: sampling period (s) of ``ipopt`` without ``:DT`` (the paper compares at 1 s)
+    IPOPT_DEFAULT_DT: ClassVar[float] = 1.0
 
     @field_validator("degree")
     @classmethod
@@ -251,6 +258,73 @@ class PlannerConfig(_Model):
     def _check_constraints(cls, v: str) -> str:
         parse_constraints(v)
         return v
+
+    @field_validator("method")
+    @classmethod
+    def _check_method(cls, v: str) -> str:
+        cls.parse_method(v)
+        return v
+
+    @model_validator(mode="after")
+    def _check_method_duration(self) -> PlannerConfig:
+        kind, dt = self.parse_method(self.method)
+        if kind == "qp":
+            return self
+        if self.duration == "min":
+            raise ValueError(
+                f"method {self.method!r} plans at a fixed duration only: give duration in "
+                "seconds (duration: min is for method qp)"
+            )
+        if dt is not None and dt >= self.duration:
+            raise ValueError(
+                f"method {self.method!r}: the sampling period {dt:g} s leaves no instant "
+                f"inside the duration {self.duration:g} s; use a smaller DT"
+            )
+        return self
+
+    @classmethod
+    def parse_method(cls, value: str) -> tuple[str, float | None]:
+        """Split ``qp | nlp | grid:DT | ipopt[:DT]`` into ``(kind, DT in seconds or None)``."""
+        expected = "expected one of qp, nlp, grid:DT, ipopt or ipopt:DT (DT in seconds)"
+        kind, sep, param = value.strip().partition(":")
+        kind, param = kind.strip(), param.strip()
+        if kind not in cls.METHODS:
+            hint = difflib.get_close_matches(kind, cls.METHODS, n=1)
+            did = f"; did you mean '{hint[0]}'?" if hint else ""
+            raise ValueError(f"unknown planner method {value!r} ({expected}){did}")
+        if kind in ("qp", "nlp"):
+            if sep:
+                raise ValueError(f"{kind!r} takes no parameter (got {value!r})")
+            return kind, None
+        if not sep and kind == "ipopt":
+            return kind, cls.IPOPT_DEFAULT_DT
+        if not param:
+            raise ValueError(
+                f"{kind} needs a sampling period: write {kind}:DT with DT in seconds, "
+                f"e.g. {kind}:1 (got {value!r})"
+            )
+        try:
+            dt = float(param)
+        except ValueError:
+            dt = math.nan
+        if not math.isfinite(dt) or dt <= 0.0:
+            raise ValueError(
+                f"in {value!r}, DT must be a number of seconds > 0 (got {param!r}); "
+                f"write e.g. {kind}:1"
+            )
+        if dt > lim.MAX_DURATION:
+            raise ValueError(f"in {value!r}, DT must be <= {lim.MAX_DURATION:g} s")
+        return kind, dt
+
+    @property
+    def method_kind(self) -> str:
+        """``"qp"``, ``"nlp"``, ``"grid"`` or ``"ipopt"``."""
+        return self.parse_method(self.method)[0]
+
+    @property
+    def method_dt(self) -> float | None:
+        """The sampling period (s) of ``grid:DT`` and ``ipopt[:DT]``, None otherwise."""
+        return self.parse_method(self.method)[1]
 
     @property
     def constraint_kind(self) -> str:

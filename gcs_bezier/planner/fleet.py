@@ -295,6 +295,10 @@ def plan_mission(
     and check ``budgeted(mission, e)`` so that drones within e of their plans stay R apart;
     the plan's ``certified`` record says R, e and the separation R + 2e.
     """
+    if mission.planner.method_kind != "qp":  # a baseline to compare with (planner.method)
+        from .baselines import plan_baseline
+
+        return plan_baseline(mission, constraints, tracking_tolerance)
     t0 = time.perf_counter()
     cfg = mission.planner
     strategy = constraints or cfg.constraints
