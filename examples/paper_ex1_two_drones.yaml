@@ -43,13 +43,13 @@ obstacles:
   # Moving, centre = center + velocity * t; known from appear_at on.
   - id: walker1
     type: sphere
-    center: [14.0, 10.5]   # at t = 0; crosses the drones' path heading south (-y)
+    center: [14.0, 10.5]   # at t = 0; crosses the drones' path heading west (-y)
     velocity: [0.0, -1.0]
     radius: 1.0
     appear_at: 5.6
   - id: walker2
     type: sphere
-    center: [15.0, -6.0]   # at t = 0; comes up from the south (+y)
+    center: [15.0, -6.0]   # at t = 0; comes from the west, heading east (+y)
     velocity: [0.0, 0.7]
     radius: 1.0
     appear_at: 6.8

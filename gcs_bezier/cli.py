@@ -1,9 +1,7 @@
 """Command line: ``gcs-bezier plan | check | bench | demo | fly | report``.
 
-Exit status: 0 success (a certified plan, a plan that passes the check), 1 no safe plan (the
-planner found none, or the checker rejects the plan), 2 bad input (a mission or plan file that
-cannot be read, a bad option, an input past the limits of :mod:`gcs_bezier.limits`), 130
-interrupted, 141 the output pipe was closed early. A plan that is not certified is never written.
+Exit statuses: :data:`EXIT_CODES`, the one table both ``--help`` texts print (``fly`` adds
+3 to 6 to the planner's 0, 1, 2 and 130). A plan that is not certified is never written.
 """
 
 from __future__ import annotations
@@ -13,6 +11,7 @@ import math
 import os
 import secrets
 import sys
+import textwrap
 from collections.abc import Sequence
 from importlib import metadata
 from pathlib import Path
@@ -53,8 +52,35 @@ SCENARIOS: dict[str, tuple[Path, dict[str, Any], float]] = {
 }
 
 EXIT_OK, EXIT_NO_PLAN, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+#: ``fly`` only (the same numbers as :mod:`gcs_bezier.service.config`, which a test compares)
+EXIT_NOT_READY, EXIT_ABORTED, EXIT_NOT_ARRIVED, EXIT_SAFETY = 3, 4, 5, 6
 #: the output pipe was closed early (``gcs-bezier check ... | head``): 128 + SIGPIPE
 EXIT_PIPE = 141
+#: every exit status and its meaning: the one table the top-level and ``fly`` helps print
+EXIT_CODES: tuple[tuple[int, str], ...] = (
+    (EXIT_OK, "ok: a certified plan, a check passed; fly: every drone arrived"),
+    (EXIT_NO_PLAN, "no certified plan, or the check failed (fly: nothing armed)"),
+    (EXIT_USAGE, "bad input: a mission or plan file, an option, a URL, a key file"),
+    (EXIT_NOT_READY, "fly: a drone not ready or failing preflight (nothing armed)"),
+    (EXIT_ABORTED, "fly: aborted in flight (then hold, land or RTL as on_abort says)"),
+    (EXIT_NOT_ARRIVED, "fly: flown, but a drone settled over 0.5 m from its goal"),
+    (EXIT_SAFETY, "fly: safety violation, two drones measured closer than R"),
+    (EXIT_INTERRUPTED, "interrupted (Ctrl-C, SIGTERM; fly: the fleet holds first)"),
+    (EXIT_PIPE, "the output pipe was closed early"),
+)
+#: the statuses ``gcs-bezier fly`` can end with
+FLY_EXIT_CODES = (0, 1, 2, 3, 4, 5, 6, 130)
+
+
+def exit_status_text(codes: Sequence[int] | None = None) -> str:
+    """The exit-status table (of ``codes``, default all) as help text, one status a line."""
+    rows = [(c, text) for c, text in EXIT_CODES if codes is None or c in codes]
+    return "exit status:\n" + "\n".join(f"  {c:>3}  {text}" for c, text in rows)
+
+
+def _wrapped(text: str) -> str:
+    """``text`` filled to 78 columns (for the raw help formatter, which does not wrap)."""
+    return textwrap.fill(" ".join(text.split()), 78)
 
 
 class UsageError(Exception):
@@ -90,14 +116,14 @@ def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``gcs-bezier`` (the ``bench`` arguments are not parsed here)."""
     parser = argparse.ArgumentParser(
         prog=PROG,
-        description=(
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description=_wrapped(
             "Plan certified collision-free Bézier trajectories for a fleet of drones "
-            "(Sabetghadam, Cunha, Pascoal). Every plan is checked over continuous time by an "
-            "exact checker; a plan that fails is never written."
+            "(Sabetghadam, Cunha, Pascoal) and fly them over MAVLink on PX4 or ArduPilot. "
+            "Every plan is checked over continuous time by an exact checker; a plan that fails "
+            "is never written."
         ),
-        epilog=(
-            "exit status: 0 ok, 1 no certified plan / check failed, 2 bad input, 130 interrupted"
-        ),
+        epilog=exit_status_text(),
     )
     parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
@@ -238,20 +264,28 @@ def _add_fly_parser(sub: Any) -> None:
     """The ``fly`` subcommand's arguments."""
     f = sub.add_parser(
         "fly",
-        help="fly a mission over MAVLink in offboard mode (PX4)",
-        description=(
-            "Connect to every drone of MISSION (its link URLs), check them, plan a certified "
-            "climb and transition from where they are to the mission start states and the "
-            "mission itself, then arm and stream setpoints until every drone has arrived. "
-            "Exit 0 when done; 1 no certified plan (nothing armed); 2 bad input; 3 a drone not "
-            "ready or failing preflight (nothing armed); 4 aborted in flight (the fleet holds); "
-            "5 flown, but a drone settled farther than 0.5 m from its goal (not arrived); "
-            "6 safety violation: two drones measured closer than R (the fleet held); "
-            "130 interrupted (the fleet holds)."
+        help="fly a mission over MAVLink: PX4 (offboard) or ArduPilot (GUIDED)",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description=_wrapped(
+            "Connect to every drone of MISSION (its link URLs; PX4 or ArduPilot), check them, "
+            "plan a certified climb and transition from where they are to the mission start "
+            "states and the mission itself, then arm and stream setpoints (PX4: offboard, "
+            "ArduPilot: GUIDED) until every drone has arrived."
         ),
+        epilog=exit_status_text(FLY_EXIT_CODES),
     )
     f.add_argument("mission", metavar="MISSION.yaml", help="mission file (with origin and links)")
-    f.add_argument("--dry-run", action="store_true", help="connect, check and plan; arm nothing")
+    f.add_argument(
+        "--dry-run",
+        action="store_true",
+        help="connect, check and plan; arm nothing (--plan-out saves the plan certified)",
+    )
+    f.add_argument(
+        "--plan-out",
+        metavar="PLAN.json",
+        help="write the certified plan (climb, transition and mission, fleet frame; the last "
+        "one after a replan or resume) to this file; --log DIR keeps it as DIR/plan.json too",
+    )
     f.add_argument(
         "--clamp-limits",
         action="store_true",
@@ -272,7 +306,13 @@ def _add_fly_parser(sub: Any) -> None:
         "recorded lag (by default PX4's setpoints lead by 0.30 s horizontally and 0.15 s "
         "vertically; ArduPilot's by nothing)",
     )
-    f.add_argument("--log", metavar="DIR", help="write the JSON-lines flight log into DIR")
+    f.add_argument(
+        "--log",
+        metavar="DIR",
+        help="write the JSON-lines flight log into DIR, with the mission file as given "
+        "(DIR/mission.yaml) and the certified plan (DIR/plan.json): what gcs-bezier report DIR "
+        "reads",
+    )
     f.add_argument(
         "--obstacle-feed",
         metavar="HOST:PORT",
@@ -323,10 +363,9 @@ def _add_fly_parser(sub: Any) -> None:
     )
     f.add_argument(
         "--on-abort",
-        choices=("hold", "land"),
-        help="after an abort or Ctrl-C, once the fleet holds: stay or land ("
-        + policy % "hold"
-        + ")",
+        choices=("hold", "land", "rtl"),
+        help="after an abort or Ctrl-C, once the fleet holds: stay, land, or return to launch "
+        "with the autopilot's own RTL (not deconflicted; " + policy % "hold" + ")",
     )
     f.add_argument(
         "--on-link-return",
@@ -393,6 +432,11 @@ def cmd_fly(args: argparse.Namespace) -> int:
     if args.replan_drift is not None and not args.replan_drift < 1.0:
         raise UsageError(f"--replan-drift: a share of e below 1 (got {args.replan_drift:g})")
     key, allow_unsigned = _signing(args, mission)
+    plan_out = Path(args.plan_out) if args.plan_out else None
+    if plan_out is not None:
+        _writable_target(plan_out, "plan")
+    if args.log:
+        _keep_mission(Path(args.mission), Path(args.log))
     config = FlightConfig(
         on_arrival=args.on_arrival,
         on_abort=args.on_abort,
@@ -423,7 +467,42 @@ def cmd_fly(args: argparse.Namespace) -> int:
         return EXIT_INTERRUPTED
     out = sys.stdout if result.ok else sys.stderr
     print("\n".join(result.lines(float(mission.limits.safety_distance))), file=out)
+    targets = [plan_out] if plan_out is not None else []
+    targets += [Path(args.log) / FLIGHT_PLAN_NAME] if args.log else []
+    if result.plan is not None:
+        for path in targets:
+            _save_flight_plan(result.plan, path)
     return result.status
+
+
+#: what ``fly --log DIR`` keeps beside the flight log (``report`` reads the mission)
+FLIGHT_MISSION_NAME, FLIGHT_PLAN_NAME = "mission.yaml", "plan.json"
+
+
+def _keep_mission(mission: Path, log_dir: Path) -> None:
+    """Copy the mission file as given into the log folder (before anything connects)."""
+    import shutil
+
+    target = log_dir / FLIGHT_MISSION_NAME
+    try:
+        log_dir.mkdir(parents=True, exist_ok=True)
+        if target.exists() and target.samefile(mission):
+            return
+        _write_atomically(target, lambda tmp: shutil.copyfile(mission, tmp))
+    except OSError as exc:
+        raise UsageError(
+            f"{log_dir}: cannot keep the mission there ({exc.strerror or exc})"
+        ) from None
+
+
+def _save_flight_plan(plan: Plan, path: Path) -> None:
+    """Write the plan the flight certified; a failure is said, not fatal (the flight is over)."""
+    try:
+        _write_atomically(path, plan.save)
+    except OSError as exc:
+        _err(f"{PROG}: cannot write the plan to {path}: {exc.strerror or exc}")
+        return
+    print(f"plan: {path}")
 
 
 # ---------------------------------------------------------------------------------------------

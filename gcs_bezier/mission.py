@@ -604,7 +604,7 @@ class Mission(_Model):
     takeoff_altitude: Length = 2.5
     stream_rate_hz: Num = Field(default=20.0, ge=1.0, le=100.0)
     on_arrival: Literal["hold", "land"] = "hold"
-    on_abort: Literal["hold", "land"] = "hold"
+    on_abort: Literal["hold", "land", "rtl"] = "hold"  # rtl: the autopilot's return to launch
     on_link_return: Literal["hold", "resume", "land"] = "hold"
     max_tracking_error: Length = 1.5
     signing: Signing | None = None
@@ -857,6 +857,72 @@ def _problem_lines(exc: ValidationError, data: Any) -> list[str]:
 # --------------------------------------------------------------------------------------------
 
 
+_GEODETIC_KEYS = ("lat", "lon", "alt")
+
+
+def _geodetic_positions(data: dict[str, Any]) -> tuple[dict[str, Any], list[str]]:
+    """Drone start / goal states given as ``{lat, lon, alt}`` (WGS84 degrees, metres AMSL like
+    the origin; no ``alt`` in a planar mission) instead of a ``position``, converted into the
+    fleet frame about the mission's origin (:class:`~gcs_bezier.frames.FleetFrame`, PX4's
+    projection); the data with NED positions and the problems."""
+    drones = data.get("drones")
+    if not isinstance(drones, list) or not any(
+        isinstance(d, dict) and isinstance(d.get(w), dict) and set(d[w]) & {"lat", "lon"}
+        for d in drones
+        for w in ("start", "goal")
+    ):
+        return data, []
+    frame, problems = _geodetic_frame(data.get("origin")), []
+    planar = data.get("dims", 3) == 2
+    out = []
+    for i, d in enumerate(drones):
+        if isinstance(d, dict):
+            d = dict(d)
+            for which in ("start", "goal"):
+                where = f"drones[{_entry_label(d, i)}].{which}"
+                state = d.get(which)
+                if isinstance(state, dict) and set(state) & {"lat", "lon"}:
+                    d[which], why = _geodetic_state(state, frame, planar)
+                    problems += [f"{where}: {w}" for w in why]
+        out.append(d)
+    return {**data, "drones": out}, problems
+
+
+def _geodetic_frame(origin: Any) -> Any:
+    """The fleet frame of a usable ``origin`` mapping, else None."""
+    from .frames import FleetFrame
+
+    try:
+        o = Origin.model_validate(origin)
+    except ValidationError:
+        return None
+    return FleetFrame(float(o.lat), float(o.lon), float(o.alt))
+
+
+def _geodetic_state(state: dict[str, Any], frame: Any, planar: bool) -> tuple[Any, list[str]]:
+    """One ``{lat, lon[, alt], velocity, acceleration}`` state with its NED ``position``."""
+    needed = ("lat", "lon") if planar else _GEODETIC_KEYS
+    if frame is None:
+        return state, ["a position in lat / lon needs the mission's origin (lat, lon, alt)"]
+    if "position" in state:
+        return state, ["give either position or lat / lon, not both"]
+    if planar and "alt" in state:
+        return state, ["a planar mission (dims: 2) flies at takeoff_altitude: no alt"]
+    missing = [k for k in needed if k not in state]
+    if missing:
+        return state, [f"a position in lat / lon needs {', '.join(needed)} (missing {missing[0]})"]
+    values = [state[k] for k in needed]
+    if not all(isinstance(v, int | float) and not isinstance(v, bool) for v in values):
+        return state, [f"lat, lon and alt must be numbers (got {_show(values)})"]
+    lat, lon = float(values[0]), float(values[1])
+    if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0 and math.isfinite(sum(values))):
+        return state, [f"lat / lon out of range (got {lat}, {lon})"]
+    alt = float(values[2]) if not planar else frame.origin.alt
+    ned = [float(x) for x in frame.to_ned(lat, lon, alt)]
+    rest = {k: v for k, v in state.items() if k not in _GEODETIC_KEYS}
+    return {**rest, "position": ned[:2] if planar else ned}, []
+
+
 def parse_mission(data: dict[str, Any], source: str = "<mission>") -> Mission:
     """Validate a mission given as a dict (e.g. from YAML); raise :class:`MissionError`."""
     if not isinstance(data, dict):
@@ -869,6 +935,9 @@ def parse_mission(data: dict[str, Any], source: str = "<mission>") -> Mission:
     depth = lim.depth_problem(data)
     if depth:
         raise MissionError([f"(top level): {depth}"], source)
+    data, geodetic = _geodetic_positions(data)
+    if geodetic:
+        raise MissionError(geodetic, source)
     try:
         return Mission.model_validate(data)
     except ValidationError as exc:

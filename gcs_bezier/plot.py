@@ -22,15 +22,15 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
-from matplotlib.patches import Circle
+from matplotlib.patches import Circle, Rectangle
 
 from .plan import Plan, min_pair_distance
 
 if TYPE_CHECKING:
     from .checker import CheckReport
-    from .mission import Mission
+    from .mission import Geofence, Mission
 
-__all__ = ["plot_plan", "sample_plan", "supported_formats"]
+__all__ = ["draw_geofence", "plot_plan", "sample_plan", "supported_formats"]
 
 #: time samples of the curves over the whole plan
 SAMPLES = 1500
@@ -43,6 +43,7 @@ LABEL_MAX = 60
 _AXIS_NAMES = ("north", "east", "down")
 _AXIS_COLOURS = ("tab:blue", "tab:orange", "tab:green")
 _OK, _BAD, _WARN, _GREY = "#1a7f37", "#c62828", "#8e24aa", "0.45"
+_FENCE = "#b8860b"  # the geofence (dark goldenrod: not a drone colour, not "bad" red)
 
 
 def supported_formats() -> dict[str, str]:
@@ -170,6 +171,24 @@ def style_top_view(ax, title: str) -> None:
     ax.grid(True, alpha=0.3)
 
 
+def draw_geofence(ax: Axes, fence: Geofence | None) -> None:
+    """The geofence box on a top view (east right, north up): a dashed rectangle, labelled."""
+    if fence is None:
+        return
+    (n0, e0), (n1, e1) = fence.min[:2], fence.max[:2]
+    ax.add_patch(
+        Rectangle(
+            (e0, n0), e1 - e0, n1 - n0, fill=False, ls="--", lw=1.2, ec=_FENCE, zorder=2,
+            label="geofence",
+        )
+    )  # fmt: skip
+    ax.annotate(
+        "geofence", (e0, n1), xytext=(3, -10), textcoords="offset points", fontsize=7,
+        color=_FENCE,
+    )  # fmt: skip
+    ax.update_datalim([(e0, n0), (e1, n1)])
+
+
 def _top_view(
     ax: Axes,
     plan: Plan,
@@ -242,6 +261,7 @@ def _top_view(
                 zorder=6,
             )
 
+    draw_geofence(ax, mission.geofence)
     t_end = float(s.t[-1])
     for ob in mission.obstacles:
         c0 = ob.center_at(0.0)

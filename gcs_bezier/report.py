@@ -52,6 +52,7 @@ from .plot import (
     _OK,
     _colours,
     _lines,
+    draw_geofence,
     sample_plan,
     style_top_view,
 )
@@ -544,6 +545,7 @@ def draw_report(rep: FlightReport, path: str | os.PathLike[str]) -> None:
     top_view = ax
     if rep.world is not None:
         draw_obstacles(ax, rep.world, rep.mission_start, rep.switches)
+        draw_geofence(ax, rep.world.geofence)
     if rep.first_plan is not None:  # what was planned before the replans, faint
         f = sample_plan(rep.first_plan)
         _lines(ax, f.pos[:, :, 1], f.pos[:, :, 0], colours, linewidths=0.8, linestyles=":",

@@ -18,6 +18,19 @@ from .traffic import Intruder, parse_intruder
 __all__ = ["main", "build_parser"]
 
 
+class _Formatter(argparse.ArgumentDefaultsHelpFormatter):
+    """``(default: X)`` after every option's help that has a default to show (not None or
+    off) and does not say it already."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        default = action.default
+        shown = not (default is None or default is False or default == [])
+        if not shown or default is argparse.SUPPRESS or "(default" in text:
+            return text
+        return super()._get_help_string(action) or text
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # type: ignore[override]
         """One clear line, exit 2."""
@@ -103,15 +116,18 @@ def build_parser() -> argparse.ArgumentParser:
     p = _Parser(
         prog="sitl-mock",
         description="Mock PX4/ArduPilot SITL vehicles speaking MAVLink 2 on loopback.",
+        formatter_class=_Formatter,
     )
     p.add_argument("--vehicles", "-n", type=_positive_int, default=1, help="number of vehicles")
-    p.add_argument("--flavor", choices=("px4", "ardupilot"), default="px4")
+    p.add_argument(
+        "--flavor", choices=("px4", "ardupilot"), default="px4", help="autopilot to mock"
+    )
     p.add_argument(
         "--origin",
         type=_origin,
         default=DEFAULT_ORIGIN,
         metavar="LAT,LON,ALT",
-        help="geodetic origin of the fleet frame (default %(default)s)",
+        help="geodetic origin of the fleet frame (default: %(default)s)",
     )
     p.add_argument(
         "--spawn",
@@ -132,15 +148,21 @@ def build_parser() -> argparse.ArgumentParser:
         help="every vehicle behind one UDP port / one TCP server, as behind one radio or "
         "router (give each drone its system_id)",
     )
-    p.add_argument("--host", default="127.0.0.1", help="address to use (default loopback)")
+    p.add_argument("--host", default="127.0.0.1", help="address to bind and send to")
     p.add_argument(
         "--base-port",
         type=_port,
         help="UDP port vehicle 0 sends to (default 14540, +1 per vehicle) or TCP port it "
         "listens on (default 5760, +10 per vehicle)",
     )
-    p.add_argument("--physics-rate", type=_positive_float, default=250.0, metavar="HZ")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--physics-rate",
+        type=_positive_float,
+        default=250.0,
+        metavar="HZ",
+        help="physics steps per sim second",
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed of the noise and gusts")
     p.add_argument(
         "--model",
         choices=MODELS,
@@ -152,7 +174,7 @@ def build_parser() -> argparse.ArgumentParser:
         type=_positive_float,
         default=1.0,
         metavar="R",
-        help="vehicle boot-clock seconds per sim second, like a SITL under load (default 1)",
+        help="vehicle boot-clock seconds per sim second, like a SITL under load",
     )
     p.add_argument(
         "--wind",

@@ -55,6 +55,7 @@ class Stage(StrEnum):
     NOT_ARRIVED = "not arrived"
     HOLDING = "holding"
     LANDING = "landing"
+    RETURNING = "returning to launch"
     GUIDED = "guided"
     TAKEOFF = "taking off"
     AIRBORNE = "airborne"
@@ -78,7 +79,9 @@ class FlightConfig:
     and ``max_tracking_error``): see :meth:`resolved`."""
 
     on_arrival: Literal["hold", "land"] | None = None
-    on_abort: Literal["hold", "land"] | None = None  # what an abort or Ctrl-C ends with
+    #: what an abort or Ctrl-C ends with, once the fleet holds: stay, land where it is, or
+    #: the autopilot's own return to launch (PX4 AUTO.RTL, ArduCopter RTL)
+    on_abort: Literal["hold", "land", "rtl"] | None = None
     on_link_return: Literal["hold", "resume", "land"] | None = None
     takeoff_altitude: float | None = None  # m above each drone's ground (its local origin)
     rate_hz: float | None = None  # setpoints per sim second (wall rate = this * speed factor)
@@ -97,6 +100,7 @@ class FlightConfig:
     max_start_speed: float = 0.5  # m/s: a drone must be at rest to be planned from
     min_battery: float = 20.0  # % (when the drone reports it)
     land_timeout: float = 60.0  # sim s for every drone to land and disarm
+    rtl_timeout: float = 300.0  # sim s for every drone to return to launch, land and disarm
     takeoff_timeout: float = 30.0  # sim s for every ArduPilot drone to reach takeoff altitude
     takeoff_tolerance: float = 0.2  # m below the takeoff altitude that counts as reached
     dry_run: bool = False  # connect, check, plan, print; arm nothing
@@ -131,8 +135,8 @@ class FlightConfig:
     def __post_init__(self) -> None:
         if self.on_arrival not in (None, "hold", "land"):
             raise ValueError(f"on_arrival must be hold or land, got {self.on_arrival!r}")
-        if self.on_abort not in (None, "hold", "land"):
-            raise ValueError(f"on_abort must be hold or land, got {self.on_abort!r}")
+        if self.on_abort not in (None, "hold", "land", "rtl"):
+            raise ValueError(f"on_abort must be hold, land or rtl, got {self.on_abort!r}")
         if self.on_link_return not in (None, "hold", "resume", "land"):
             raise ValueError(
                 f"on_link_return must be hold, resume or land, got {self.on_link_return!r}"

@@ -28,6 +28,7 @@ __all__ = [
     "hold_airborne",
     "hold_all",
     "land_all",
+    "rtl_all",
     "stream_start_hold",
     "wait_still",
 ]
@@ -264,20 +265,40 @@ async def wait_still(
 
 async def land_all(ctx: FlightContext) -> list[str]:
     """LAND on every drone heard, then wait until each has disarmed; the errors."""
+    return await _until_disarmed(
+        ctx, "land", lambda a: a.link.land(), Stage.LANDING, ctx.config.land_timeout
+    )
+
+
+async def rtl_all(ctx: FlightContext) -> list[str]:
+    """The autopilot's own return to launch on every drone heard (PX4 AUTO.RTL, ArduCopter
+    RTL: climb to its return altitude, fly home, land), then wait until each has disarmed;
+    the errors. The autopilots' return paths are not planned: they are not deconflicted."""
+    return await _until_disarmed(
+        ctx, "return to launch", lambda a: a.link.set_mode("rtl"), Stage.RETURNING,
+        ctx.config.rtl_timeout,
+    )  # fmt: skip
+
+
+async def _until_disarmed(
+    ctx: FlightContext, what: str, command: Command, stage: Stage, sim_timeout: float
+) -> list[str]:
+    """``command`` on every drone heard (confirmed: ``stage``), the stream stopped, then wait
+    up to ``sim_timeout`` until each has disarmed; the errors."""
     assert ctx.stream is not None
     cfg = ctx.config
     live = [a for a in ctx.agents if a.commandable]
-    results = await asyncio.gather(*(a.link.land() for a in live))
+    results = await asyncio.gather(*(command(a) for a in live))
     for a, r in zip(live, results, strict=True):
-        a.set_stage(Stage.LANDING if r.ok else Stage.FAILED, r.detail)
+        a.set_stage(stage if r.ok else Stage.FAILED, r.detail)
     ctx.stream.stop()
-    errors = [f"{a.id}: land not confirmed" for a, r in zip(live, results, strict=True) if not r.ok]
+    errors = [
+        f"{a.id}: {what} not confirmed" for a, r in zip(live, results, strict=True) if not r.ok
+    ]
 
     async def landed(a: DroneAgent) -> str | None:
         try:
-            await a.link.wait_until(
-                lambda s: not s.armed, cfg.wall(cfg.land_timeout) + 5.0, "disarmed"
-            )
+            await a.link.wait_until(lambda s: not s.armed, cfg.wall(sim_timeout) + 5.0, "disarmed")
         except LinkError as exc:
             return f"{a.id}: {exc}"
         a.set_stage(Stage.DONE, "landed, disarmed")

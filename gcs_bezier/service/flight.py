@@ -209,7 +209,7 @@ class FlightService:
                     flight_time = time.monotonic() - t0
         except FlightError as exc:
             status, reason = exc.status, str(exc)
-            ctx.say(f"error: {reason}")
+            ctx.log.write("event", text=f"error: {reason}")  # printed once, by the caller
         except asyncio.CancelledError:
             status, reason = EXIT_INTERRUPTED, "cancelled"
             raise
@@ -497,6 +497,10 @@ class FlightService:
             land = True
         else:
             land = cfg.on_abort == "land"
+            if cfg.on_abort == "rtl":  # the autopilots' own return to launch
+                errors = await fleet_ops.rtl_all(ctx)
+                if errors:
+                    ctx.abort_reason += "; return to launch: " + "; ".join(errors)
         if land:
             errors = await fleet_ops.land_all(ctx)
             if errors:

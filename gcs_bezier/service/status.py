@@ -1,11 +1,14 @@
 """The live terminal status of ``gcs-bezier fly``: one table row per drone, mission progress and
 the measured separation, refreshed from a snapshot callable while the fleet flies.
 
-:func:`render` turns a :class:`FleetStatus` into a rich renderable (pure, no I/O).
-:class:`StatusDisplay` shows it: in a terminal as a rich ``Live`` display with the event lines
-(:meth:`StatusDisplay.say`) printed above it; elsewhere (a pipe, a file, a dumb terminal) as
-the plain event lines only. The snapshot is taken on the event loop, never from a thread, and
-a failing snapshot only shows up in the note: the display never stops the flight.
+:func:`render` turns a :class:`FleetStatus` into a rich renderable (pure, no I/O), in a narrow
+layout when the full table would not fit (:func:`wide_width`; an 80-column terminal: every cell
+whole, none cut with an ellipsis). :class:`StatusDisplay` shows it: in a terminal as a rich
+``Live`` display with the event lines (:meth:`StatusDisplay.say`) printed above it; elsewhere (a
+pipe, a file, a dumb terminal) as the plain event lines and, every few seconds while the mission
+clock runs, a plain progress line (:func:`progress_line`). The snapshot is taken on the event
+loop, never from a thread, and a failing snapshot only shows up in the note: the display never
+stops the flight.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from dataclasses import dataclass
 from types import TracebackType
 from typing import Self
 
+from rich import box
 from rich.console import Console, Group, RenderableType
 from rich.errors import LiveError
 from rich.live import Live
@@ -25,7 +29,17 @@ from rich.progress_bar import ProgressBar
 from rich.table import Table
 from rich.text import Text
 
-__all__ = ["DroneRow", "FleetStatus", "StatusDisplay", "render"]
+__all__ = [
+    "DroneRow",
+    "FleetStatus",
+    "StatusDisplay",
+    "progress_line",
+    "render",
+    "wide_width",
+]
+
+_WIDE_HEADERS = ("drone", "link", "mode", "armed", "stage", "x m", "y m", "z m", "track err m")
+_WIDE_HEADERS += ("rate Hz",)
 
 _DASH = "-"
 _RED_STAGES = frozenset({"lost", "link lost", "failed"})
@@ -83,6 +97,52 @@ def _stage_cell(stage: str) -> Text:
     return Text(stage)
 
 
+def _narrow_table(status: FleetStatus) -> Table:
+    """The drone table for a narrow terminal: no vertical rules, short headers, the link
+    only when it is not ok (in the stage cell), text that wraps at spaces instead of being
+    cut."""
+    table = Table(
+        title=f"mission {status.mission}", title_justify="left", box=box.SIMPLE_HEAD,
+        show_edge=False, padding=(0, 1, 0, 0), pad_edge=False, expand=False,
+    )  # fmt: skip
+    stages = [_narrow_stage(d) for d in status.drones]
+    words = [w for s in stages for w in s.plain.split()]
+    for name, cells in (
+        ("drone", [d.id for d in status.drones]),
+        ("mode", [d.mode or _DASH for d in status.drones]),
+        ("arm", ["yes"]),
+    ):  # these never wrap: as wide as their longest cell
+        table.add_column(name, no_wrap=True, min_width=max(map(len, [name, *cells])))
+    table.add_column("stage", min_width=max(map(len, ["stage", *words])))  # wraps at spaces
+    for name in ("x", "y", "z", "err", "Hz"):
+        table.add_column(name, justify="right", no_wrap=True)
+    for d, stage in zip(status.drones, stages, strict=True):
+        pos = [_DASH] * 3 if d.position is None else [f"{v:.1f}" for v in d.position]
+        table.add_row(
+            Text(d.id),
+            Text(d.mode or _DASH),
+            Text("yes" if d.armed else "no", style="bold" if d.armed else ""),
+            stage,
+            *pos,
+            _num(d.tracking_error, 2),
+            _num(d.setpoint_rate, 0),
+        )
+    return table
+
+
+def _narrow_stage(d: DroneRow) -> Text:
+    """The stage cell of the narrow table, with the link when it is not ok."""
+    if d.link == "ok":
+        return _stage_cell(d.stage)
+    if d.stage == "link lost" and d.link.startswith("lost"):
+        return _stage_cell(f"link {d.link}")
+    stage = _stage_cell(d.stage)
+    stage.append(" (link ")
+    stage.append_text(_link_cell(d.link))
+    stage.append(")")
+    return stage
+
+
 def _drone_table(status: FleetStatus) -> Table:
     table = Table(title=f"mission {status.mission}", title_justify="left", expand=False)
     table.add_column("drone", no_wrap=True)
@@ -109,22 +169,46 @@ def _drone_table(status: FleetStatus) -> Table:
     return table
 
 
-def _progress_line(status: FleetStatus) -> RenderableType:
+def _progress(status: FleetStatus) -> tuple[float, str] | None:
+    """The share of the plan flown and its label; None without a plan."""
     end, t = status.plan_end, status.mission_time
     if end is None:
-        return Text("plan: - (no plan yet)")
+        return None
     if t is None:
-        fraction, label = 0.0, f"t - / {end:.1f} s (mission clock not started)"
-    else:
-        fraction = 1.0 if end <= 0 else t / end
-        fraction = min(1.0, max(0.0, fraction)) if math.isfinite(fraction) else 0.0
-        label = f"t {t:.1f} / {end:.1f} s {fraction * 100:.0f}%"
+        return 0.0, f"t - / {end:.1f} s (clock not started)"
+    fraction = 1.0 if end <= 0 else t / end
+    fraction = min(1.0, max(0.0, fraction)) if math.isfinite(fraction) else 0.0
+    return fraction, f"t {t:.1f} / {end:.1f} s {fraction * 100:.0f}%"
+
+
+def _progress_line(status: FleetStatus, bar: int = 40) -> RenderableType:
+    progress = _progress(status)
+    if progress is None:
+        return Text("plan: - (no plan yet)")
+    fraction, label = progress
     grid = Table.grid(padding=(0, 1))
     grid.add_column(no_wrap=True)
-    grid.add_column(width=40, no_wrap=True)
+    grid.add_column(width=bar, no_wrap=True)
     grid.add_column(no_wrap=True)
-    grid.add_row("plan", ProgressBar(total=100.0, completed=fraction * 100.0, width=40), label)
+    grid.add_row("plan", ProgressBar(total=100.0, completed=fraction * 100.0, width=bar), label)
     return grid
+
+
+def progress_line(status: FleetStatus) -> str | None:
+    """One plain line of progress (for output that is not a terminal): plan time, the
+    measured separation against R and each drone's stage and tracking error; None before
+    the mission clock starts."""
+    progress = _progress(status)
+    if progress is None or status.mission_time is None:
+        return None
+    r, sep = status.safety_distance, status.min_separation
+    sep_text = "-" if sep is None else f"{sep:.2f} m" + (" < R" if sep < r else "")
+    drones = []
+    for d in status.drones:
+        err = "" if d.tracking_error is None else f" {d.tracking_error:.2f} m"
+        link = "" if d.link == "ok" else f" (link {d.link})"
+        drones.append(f"{d.id} {d.stage}{err}{link}")
+    return f"progress: {progress[1]}, min separation {sep_text} (R = {r:g} m); " + ", ".join(drones)
 
 
 def _separation_line(status: FleetStatus) -> Text:
@@ -143,9 +227,25 @@ def _separation_line(status: FleetStatus) -> Text:
     return line
 
 
-def render(status: FleetStatus) -> RenderableType:
+def wide_width(status: FleetStatus) -> int:
+    """Columns the full table needs to show every cell whole (borders and padding included)."""
+    widths = [len(h) for h in _WIDE_HEADERS]
+    for d in status.drones:
+        pos = [_DASH] * 3 if d.position is None else [f"{v:.1f}" for v in d.position]
+        cells = [d.id, d.link, d.mode or _DASH, "yes", d.stage, *pos]
+        cells += [_num(d.tracking_error, 2), _num(d.setpoint_rate, 1)]
+        widths = [max(w, len(c)) for w, c in zip(widths, cells, strict=True)]
+    return sum(widths) + 3 * len(widths) + 1
+
+
+def render(status: FleetStatus, width: int | None = None) -> RenderableType:
     """The status as a rich renderable: the drone table, the plan progress bar and a line
-    with the minimum separation against R and the latest note. Pure: no I/O."""
+    with the minimum separation against R and the latest note; the narrow layout for a
+    ``width`` narrower than the full table needs (:func:`wide_width`). Pure: no I/O."""
+    if width is not None and width < wide_width(status):
+        return Group(
+            _narrow_table(status), _progress_line(status, bar=20), _separation_line(status)
+        )
     return Group(_drone_table(status), _progress_line(status), _separation_line(status))
 
 
@@ -155,8 +255,9 @@ def render(status: FleetStatus) -> RenderableType:
 class StatusDisplay:
     """Shows ``snapshot()`` live in a terminal, or only the event lines elsewhere.
 
-    ``live=None`` chooses a rich ``Live`` display iff the console is a (non-dumb) terminal.
-    Use :meth:`run` as a task, or ``async with StatusDisplay(...) as display:``.
+    ``live=None`` chooses a rich ``Live`` display iff the console is a (non-dumb) terminal;
+    otherwise a :func:`progress_line` every ``progress_every`` wall seconds while the mission
+    clock runs (None: none). Use :meth:`run` as a task, or ``async with StatusDisplay(...)``.
     """
 
     def __init__(
@@ -166,9 +267,15 @@ class StatusDisplay:
         console: Console | None = None,
         refresh_hz: float = 4.0,
         live: bool | None = None,
+        progress_every: float | None = 5.0,
     ) -> None:
         if not (refresh_hz > 0 and math.isfinite(refresh_hz)):
             raise ValueError(f"refresh rate must be > 0 Hz, got {refresh_hz}")
+        if progress_every is not None and not (
+            progress_every > 0 and math.isfinite(progress_every)
+        ):
+            raise ValueError(f"progress interval must be > 0 s, got {progress_every}")
+        self.progress_every = progress_every
         self.snapshot = snapshot
         self.console = console if console is not None else Console()
         self.refresh_hz = refresh_hz
@@ -192,23 +299,25 @@ class StatusDisplay:
 
     def _renderable(self) -> RenderableType:
         """render(snapshot()); a failing snapshot shows its error in the note instead."""
+        width = self.console.width
         try:
             status = self.snapshot()
-            out = render(status)
+            out = render(status, width)
         except Exception as exc:  # the display must never stop the flight
             note = f"status error: {type(exc).__name__}: {exc}"
             if self._last is None:
                 return Text(note, style="bold red")
-            return render(dataclasses.replace(self._last, note=note))
+            return render(dataclasses.replace(self._last, note=note), width)
         self._last = status
         return out
 
     # -- run ---------------------------------------------------------------------------------
     async def run(self) -> None:
         """Until cancelled: refresh the live table at ``refresh_hz`` (live mode) or just wait
-        (plain mode). On cancellation the final table stays on screen; re-raises."""
+        (plain mode: a progress line now and then). On cancellation the final table stays on
+        screen; re-raises."""
         if not self.live:
-            await asyncio.Event().wait()
+            await self._plain_progress()
             return
         live = Live(
             self._renderable(),
@@ -220,7 +329,7 @@ class StatusDisplay:
             live.start(refresh=True)
         except LiveError:  # another Live on this console (rich < 14): event lines only
             self.live = False
-            await asyncio.Event().wait()
+            await self._plain_progress()
             return
         self._live = live
         period = 1.0 / self.refresh_hz
@@ -234,6 +343,23 @@ class StatusDisplay:
             finally:
                 self._live = None
                 live.stop()  # final refresh, cursor back; the table stays on screen
+
+    async def _plain_progress(self) -> None:
+        """Until cancelled: a plain progress line every ``progress_every`` seconds while the
+        mission clock runs (the same line is not repeated; a failing snapshot says nothing)."""
+        if self.progress_every is None:
+            await asyncio.Event().wait()
+            return
+        last = None
+        while True:
+            await asyncio.sleep(self.progress_every)
+            try:
+                line = progress_line(self.snapshot())
+            except Exception:  # the display must never stop the flight
+                continue
+            if line is not None and line != last:
+                self.say(line)
+                last = line
 
     async def __aenter__(self) -> Self:
         self._task = asyncio.create_task(self.run(), name="status display")
