@@ -15,13 +15,15 @@ window (``time.process_time`` over wall time, one core = 100%), as a markdown ta
 machine and the command.
 
 With ``--replan MISSION`` (an example's name), that mission is replanned half way, back to
-back, in a worker thread during the measured window, as the service replans in flight
-(``asyncio.to_thread``): the ticks' lateness then shows what planning on another thread of
-the same process costs the stream (the replans share its interpreter).
+back, during the measured window: in the service's planning worker process
+(:class:`~gcs_bezier.service.worker.PlanningWorker`, as ``fly`` replans in flight), or with
+``--planner thread`` in a thread of this process (``asyncio.to_thread``, as it did before),
+which shares the stream's interpreter. The ticks' lateness shows what each costs the stream.
 
     python scripts/bench_stream.py                     # 50 vehicles, 50 Hz, 20 s
     python scripts/bench_stream.py --vehicles 10 --duration 5
     python scripts/bench_stream.py --vehicles 10 --replan swap50
+    python scripts/bench_stream.py --replan swap50 --planner thread
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -44,6 +47,8 @@ sys.path.insert(0, str(ROOT))
 from gcs_bezier.bench import machine_line  # noqa: E402
 from gcs_bezier.link import DroneLink  # noqa: E402
 from gcs_bezier.plan import BezierSegment, Plan, Trajectory  # noqa: E402
+from gcs_bezier.service.replanning import replan_job  # noqa: E402
+from gcs_bezier.service.worker import PlanningWorker  # noqa: E402
 from gcs_bezier.streaming import SetpointStream  # noqa: E402
 
 
@@ -58,7 +63,9 @@ def climb_plan(n: int, height: float, duration: float) -> Plan:
     return Plan("bench-climb", "ned", 3, trajs)
 
 
-async def bench(args: argparse.Namespace, base: int) -> dict[str, float]:
+async def bench(
+    args: argparse.Namespace, base: int, job: tuple[Any, Any] | None
+) -> dict[str, float]:
     n = args.vehicles
     links = [
         DroneLink(f"udpin://127.0.0.1:{base + i}", system_id=i + 1, link_timeout=3.0)
@@ -85,12 +92,17 @@ async def bench(args: argparse.Namespace, base: int) -> dict[str, float]:
         await asyncio.sleep(max(0.0, args.warmup - 1.2))
         hold.stop()
         await task
+        worker = PlanningWorker()
+        if job is not None and args.planner == "process":
+            worker.start()  # and up before the measured window
+            if not await worker.wait_ready(30.0):
+                raise SystemExit("the planning worker did not start")
         # the measured window: a fresh stream, clock started at once
         stream = SetpointStream(plan, send, rate_hz=args.rate)
         stream.start()
         c0, w0 = time.process_time(), time.monotonic()
         task = asyncio.create_task(stream.run(until=w0 + args.duration))
-        replans = asyncio.create_task(_replan_load(args.replan, task)) if args.replan else None
+        replans = asyncio.create_task(_replan_load(job, task, worker)) if job is not None else None
         await task
         n_replans = await replans if replans is not None else 0
         cpu = (time.process_time() - c0) / (time.monotonic() - w0)
@@ -117,22 +129,32 @@ async def bench(args: argparse.Namespace, base: int) -> dict[str, float]:
         await asyncio.gather(*(link.close() for link in links), return_exceptions=True)
 
 
-async def _replan_load(name: str, stream: asyncio.Task[None]) -> int:
-    """Replan example ``name`` half way, back to back in a worker thread, until ``stream``
-    ends; the number of replans."""
+def _replan_job(name: str) -> tuple[Any, Any]:
+    """Example ``name``'s mission and its plan, planned here before anything is measured."""
     import yaml
 
     from gcs_bezier.mission import parse_mission
     from gcs_bezier.planner.fleet import plan_mission
-    from gcs_bezier.planner.replan import replan
 
     mission = parse_mission(yaml.safe_load((ROOT / "examples" / f"{name}.yaml").read_text()))
     first = plan_mission(mission).plan
     assert first is not None
+    return mission, first
+
+
+async def _replan_load(
+    job: tuple[Any, Any], stream: asyncio.Task[None], worker: PlanningWorker
+) -> int:
+    """Replan ``job`` (a mission and its plan) half way, back to back in ``worker`` (in its
+    process once started, else in a thread), until ``stream`` ends; the number of replans."""
+    mission, first = job
     count = 0
-    while not stream.done():
-        await asyncio.to_thread(replan, mission, first, 0.5 * first.t_end)
-        count += 1
+    try:
+        while not stream.done():
+            await worker.call(replan_job, mission, first, [0.5 * first.t_end])
+            count += 1
+    finally:
+        worker.close()
     return count
 
 
@@ -143,6 +165,12 @@ def main() -> int:
     ap.add_argument("--duration", type=float, default=20.0, help="measured wall seconds")
     ap.add_argument("--warmup", type=float, default=4.0, help="wall s of start hold + arming")
     ap.add_argument("--replan", metavar="EXAMPLE", help="replan this example meanwhile")
+    ap.add_argument(
+        "--planner",
+        choices=("process", "thread"),
+        default="process",
+        help="where --replan plans: the service's worker process, or a thread (as before)",
+    )
     args = ap.parse_args()
     n = args.vehicles
     base = free_port_block(n)
@@ -155,7 +183,10 @@ def main() -> int:
         mock_cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
     )
     try:
-        res = asyncio.run(asyncio.wait_for(bench(args, base), args.duration + args.warmup + 60))
+        job = _replan_job(args.replan) if args.replan else None
+        res = asyncio.run(
+            asyncio.wait_for(bench(args, base, job), args.duration + args.warmup + 60)
+        )
     finally:
         mock.terminate()
         try:
@@ -174,13 +205,14 @@ def main() -> int:
     )
     print("|" + "---|" * 16)
     ms = 1000.0
+    planner = f"({args.planner})" if args.replan else ""
     print(
         f"| {n} | {args.rate:g} Hz | {args.duration:g} s | {res['ticks']} | {res['missed']} "
         f"| {res['p50'] * ms:.2f} ms | {res['p99'] * ms:.2f} ms | {res['max'] * ms:.2f} ms "
         f"| {res['p50_last'] * ms:.2f} ms | {res['p99_last'] * ms:.2f} ms "
         f"| {res['cpu'] * 100:.0f}% | {res['setpoints']} | {res['errors']} "
         f"| {res['armed']}/{n} | {res['flying']}/{n} "
-        f"| {res['replans']} {args.replan or ''} |"
+        f"| {res['replans']} {args.replan or ''} {planner} |"
     )
     ok = res["p99"] < 0.005 and res["cpu"] < 0.5
     print()

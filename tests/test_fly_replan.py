@@ -79,6 +79,7 @@ def test_an_obstacle_that_appears_is_replanned_for_in_flight(tmp_path: Path) -> 
         assert [x.get("kept", False) for x in logged] == [True, False]  # far kept, balloon not
         replans = logged[1:]
         assert replans[0]["ok"]
+        assert replans[0]["planner"] == "process"  # off the stream's interpreter
         assert replans[0]["t_switch"] > APPEAR
         switched = service.plan
         assert switched is not None

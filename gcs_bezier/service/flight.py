@@ -71,6 +71,7 @@ from .plans import concat_plans, sub_mission
 from .replanning import Replanner
 from .status import DroneRow, FleetStatus, StatusDisplay
 from .traffic import TrafficTracker, open_traffic
+from .worker import PlanningWorker
 
 __all__ = [
     "DroneAgent",
@@ -321,7 +322,9 @@ class FlightService:
     async def _fly(self) -> None:
         ctx = self.ctx
         self.commanding = True
-        self.replanner = Replanner(ctx)
+        worker = PlanningWorker()
+        worker.start()  # up by the time the mission clock starts (the climb comes first)
+        self.replanner = Replanner(ctx, worker)
         await self._open_feed()
         self._traffic = open_traffic(ctx, self.replanner.add)
         if ctx.config.replan_drift is not None:
@@ -337,6 +340,7 @@ class FlightService:
             await self._end_at_goals()
         finally:
             ctx.monitoring = False
+            worker.close()
             if self._feed is not None:
                 self._feed.close()
             if self._traffic is not None:

@@ -22,17 +22,20 @@ import math
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
 from ..mission import Mission, Obstacle, mission_to_dict, parse_mission
 from ..plan import Plan, Trajectory
-from ..planner.braking import braking_plan
+from ..planner.braking import BrakingResult, braking_plan
 from ..planner.replan import State, join, replan_first, since, still_certified
 from .context import FlightContext
+from .worker import PlanningWorker, WorkerDied
 
 __all__ = ["REPLAN_LEAD", "Replanner", "with_obstacles"]
+
+T = TypeVar("T")
 
 REPLAN_LEAD = 0.2  # sim s at least between an obstacle's appearance and its switch instant
 REPLAN_WALL = 0.05  # wall s allowed a replan besides its expected time (a busy machine)
@@ -44,6 +47,8 @@ RETRY_STEP = 0.1  # sim s later each time
 BRAKE_SETTLE = 0.3  # sim s after the last drone is at rest in the braking plan: then hold
 BRAKE_HOLD = 2.0  # sim s the braking plan holds the stops after that (the stream runs on)
 DRIFT_QUIET = 1.0  # mission s after a drift replan before the same drone may trigger another
+DIED = "the planning process died"
+WORKER_WAIT = 3.0  # wall s the rehearsal waits for the planning worker to be up
 
 
 @dataclass(frozen=True)
@@ -70,13 +75,63 @@ def drift_state(
     return tr.position(t_switch) + dp, v, a
 
 
+@dataclass(frozen=True)
+class DriftStates:
+    """Per mission switch instant, the states the drones off ``plan`` are replanned from
+    (:func:`drift_state`); plain data, so that a replan in the worker process can take it."""
+
+    plan: Plan
+    drifts: Mapping[str, Drift]
+    mission_start: float
+    v_max: np.ndarray
+    a_max: np.ndarray
+
+    def __call__(self, t_switch: float) -> dict[str, State]:
+        t = self.mission_start + t_switch
+        return {
+            d: drift_state(self.plan.trajectory(d), x, t, self.v_max, self.a_max)
+            for d, x in self.drifts.items()
+        }
+
+
+@dataclass(frozen=True)
+class Replanned:
+    """What a replan sends back to the service: the joined plan (None: none certified), the
+    switch instant it is for, and why not. The planner's full result (its world, the checker's
+    report) stays in the worker: unpickled here, it held the interpreter for milliseconds."""
+
+    plan: Plan | None
+    t_switch: float
+    reason: str = ""
+
+
+def replan_job(*args: Any, **kwargs: Any) -> Replanned:
+    """:func:`~gcs_bezier.planner.replan.replan_first`, as the worker runs it."""
+    r = replan_first(*args, **kwargs)
+    return Replanned(r.plan, r.t_switch, r.piece.reason)
+
+
+def rehearsal_job(*args: Any, **kwargs: Any) -> None:
+    """A replan timed and thrown away (:meth:`Replanner._rehearse`)."""
+    replan_first(*args, **kwargs)
+
+
+def braking_job(*args: Any, **kwargs: Any) -> BrakingResult:
+    """:func:`~gcs_bezier.planner.braking.braking_plan` without the checker's report."""
+    r = braking_plan(*args, **kwargs)
+    r.report = None
+    return r
+
+
 class Replanner:
     """One flight's in-flight replans, run as a task while the mission is followed: for the
     mission's scripted appearances, and for the updates :meth:`add` is given (the live feed,
     :mod:`.obstacle_feed`), several at once in one replan."""
 
-    def __init__(self, ctx: FlightContext) -> None:
+    def __init__(self, ctx: FlightContext, worker: PlanningWorker | None = None) -> None:
         self.ctx = ctx
+        #: where replans run: a process of their own once started (else a thread)
+        self.worker = worker if worker is not None else PlanningWorker()
         self.instants = sorted(
             {float(o.appear_at) for o in ctx.mission.obstacles if o.appear_at > 0.0}
         )
@@ -151,13 +206,23 @@ class Replanner:
         t = max(now + 1.0, 0.5 * mission_plan.t_end)
         if t > mission_plan.t_end - 1.0:
             return
+        await self.worker.wait_ready(WORKER_WAIT)
         started = time.monotonic()
         e = ctx.tracking_tolerance
-        await asyncio.to_thread(
-            replan_first, ctx.mission, mission_plan, [t], tracking_tolerance=e, known_at=now
+        await self._job(
+            rehearsal_job, ctx.mission, mission_plan, [t], tracking_tolerance=e, known_at=now
         )
         if not self.last_duration:  # a real replan that finished meanwhile knows better
             self.last_duration = time.monotonic() - started
+
+    async def _job(self, fn: Callable[..., T], *args: Any, **kwargs: Any) -> T | None:
+        """``fn(*args, **kwargs)`` in the planning worker; None if its process died under it
+        (said: the caller falls back as it does when nothing certified was found)."""
+        try:
+            return await self.worker.call(fn, *args, **kwargs)
+        except WorkerDied:
+            self.ctx.say(f"{DIED}; another is started")
+            return None
 
     def _lead(self, expected: float) -> float:
         """Sim s from now to a switch instant for a computation expected to take ``expected``
@@ -175,7 +240,7 @@ class Replanner:
         ``t_switch`` on (then it is kept, and said); times the exact check either way."""
         ctx, started = self.ctx, time.monotonic()
         e = ctx.tracking_tolerance
-        kept = await asyncio.to_thread(
+        kept = await self._job(
             still_certified, ctx.mission, mission_plan, t_switch, known_at=now, tracking_tolerance=e
         )
         self.check_duration = time.monotonic() - started
@@ -209,13 +274,7 @@ class Replanner:
 
         lim = ctx.mission.limits
         v_max, a_max = np.asarray(lim.v_max, float), np.asarray(lim.a_max, float)
-
-        def states(t_switch: float) -> dict[str, State]:
-            return {
-                d: drift_state(plan.trajectory(d), x, start + t_switch, v_max, a_max)
-                for d, x in drifts.items()
-            }
-
+        states = DriftStates(plan, drifts, start, v_max, a_max)
         await self._replan(label, head, now, states, kind="drifted")
 
     async def _replan(
@@ -243,8 +302,8 @@ class Replanner:
         # only instants that leave the plan half a second
         switches = [t_switch + RETRY_STEP * k for k in range(RETRIES + 1)]
         switches = [t for t in switches if t <= mission_plan.t_end - 0.5]
-        result = await asyncio.to_thread(
-            replan_first,
+        result = await self._job(
+            replan_job,
             ctx.mission,
             mission_plan,
             switches,
@@ -252,11 +311,15 @@ class Replanner:
             tracking_tolerance=ctx.tracking_tolerance,
             known_at=now,
         )
+        if result is None:
+            ctx.log.write("replan", None, appeared=names, t_switch=t_switch, ok=False, why=DIED)
+            await self._brake(names, f"{head}: no certified replan ({DIED})")
+            return
         t_switch = result.t_switch
         self.last_duration = time.monotonic() - started
         ms = 1000 * self.last_duration
         if result.plan is None:
-            why = result.piece.reason or "no certified plan"
+            why = result.reason or "no certified plan"
             ctx.log.write("replan", None, appeared=names, t_switch=t_switch, ok=False, why=why)
             await self._brake(names, f"{head}: no certified replan ({why})")
             return
@@ -296,6 +359,7 @@ class Replanner:
             ms=ms,
             plan=full.to_dict(),
             mission_start=ctx.mission_start,
+            planner=self.worker.last_where,
             **extra,
         )
 
@@ -313,8 +377,8 @@ class Replanner:
             ctx.request_abort(f"{head}; no braking either: t = {t_switch:.2f} s is past the plan")
             return
         started = time.monotonic()
-        result = await asyncio.to_thread(
-            braking_plan,
+        result = await self._job(
+            braking_job,
             mission_plan,
             ctx.mission,
             t_switch,
@@ -322,6 +386,10 @@ class Replanner:
             known_at=now,
             hold=BRAKE_SETTLE + BRAKE_HOLD,
         )
+        if result is None:
+            ctx.log.write("braking", None, appeared=names, t_switch=t_switch, ok=False, why=DIED)
+            ctx.request_abort(f"{head}; no braking either ({DIED})")
+            return
         ms = 1000 * (time.monotonic() - started)
         at = ctx.mission_start + t_switch
         full = None if result.plan is None else join(ctx.plan, since(result.plan, t_switch), at)
