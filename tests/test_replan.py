@@ -31,6 +31,7 @@ from gcs_bezier.planner.fleet import plan_mission
 from gcs_bezier.planner.replan import (
     from_switch,
     replan,
+    replan_first,
     since,
     still_certified,
     until,
@@ -141,6 +142,23 @@ def test_a_drone_off_its_plan_replans_from_its_measured_state(
     assert np.allclose(bezier.evaluate(seg.control_points, 0.0), p, atol=1e-9)
     assert np.allclose(bezier.evaluate(seg.derivative_points(1), 0.0), v, atol=1e-9)
     assert until(r.plan, t_s).t_end == pytest.approx(t_s)
+
+
+def test_a_switch_instant_whose_plan_would_be_late_is_skipped(
+    mission: Mission, first: Plan
+) -> None:
+    """replan_first with ``ready_by``: an instant already past its deadline is not planned
+    (the next one is); the last one is always tried."""
+    import time
+
+    now = time.monotonic()
+    switches = [5.6, 5.8]
+    skipped = replan_first(mission, first, switches, ready_by=[now - 1.0, now + 60.0])
+    assert skipped.t_switch == 5.8 and skipped.plan is not None
+    last = replan_first(mission, first, switches, ready_by=[now - 1.0, now - 1.0])
+    assert last.t_switch == 5.8  # tried although late: the service then sees it is late
+    kept = replan_first(mission, first, switches, ready_by=[now + 60.0, now + 60.0])
+    assert kept.t_switch == 5.6 and kept.plan is not None
 
 
 def test_no_replan_without_time_left(mission: Mission, first: Plan) -> None:

@@ -13,6 +13,7 @@ arrival time as before. Pure: no I/O, no asyncio.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -157,20 +158,29 @@ def replan_first(
     plan: Plan,
     switches: Sequence[float],
     states_at: Callable[[float], Mapping[str, State]] | None = None,
+    *,
+    ready_by: Sequence[float] | None = None,
     **kwargs: Any,
 ) -> ReplanResult:
     """:func:`replan` at each switch instant in turn until one is certified (the last result
     otherwise): the planner is a local method (sequential convex programming), and a switch a
     little later starts it from other directions where the first found no plan.
-    ``states_at(t_switch)``: the measured states of the drones off their plans, at each."""
-    result = None
-    for t in switches:
+    ``states_at(t_switch)``: the measured states of the drones off their plans, at each.
+    ``ready_by``: per switch instant, the ``time.monotonic()`` by which its plan is needed; an
+    instant that the last attempt's time would overrun is skipped (not planned too late)."""
+    if not switches:
+        raise ValueError("no switch instant given")
+    result, took = None, 0.0
+    for i, t in enumerate(switches):
+        started = time.monotonic()
+        if ready_by is not None and started + took > ready_by[i] and i < len(switches) - 1:
+            continue  # too late for this one: the next instant may not be
         states = None if states_at is None else states_at(t)
         result = replan(mission, plan, t, states, **kwargs)
+        took = time.monotonic() - started
         if result.plan is not None:
             return result
-    if result is None:
-        raise ValueError("no switch instant given")
+    assert result is not None  # the last instant is always tried
     return result
 
 

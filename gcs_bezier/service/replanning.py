@@ -43,7 +43,9 @@ LEAD_PER_PLAN = 4.0  # and this many times its expected time: the last replan's,
 #: mission plan's (as long as a replan, or longer)
 POLL = 0.01  # wall s between looks at the mission clock
 RETRIES = 3  # replans tried with a later switch when one finds no certified plan
-RETRY_STEP = 0.1  # sim s later each time
+RETRY_STEP = 0.1  # sim s later each time, at least
+RETRY_FACTOR = 1.5  # and this many times the expected replan time (sped up)
+SWITCH_MARGIN = 0.02  # sim s a plan must be back before the stream samples its switch
 BRAKE_SETTLE = 0.3  # sim s after the last drone is at rest in the braking plan: then hold
 BRAKE_HOLD = 2.0  # sim s the braking plan holds the stops after that (the stream runs on)
 DRIFT_QUIET = 1.0  # mission s after a drift replan before the same drone may trigger another
@@ -224,6 +226,14 @@ class Replanner:
             self.ctx.say(f"{DIED}; another is started")
             return None
 
+    def _ready_by(self, switches: list[float]) -> list[float]:
+        """Per switch instant (mission time), the ``time.monotonic()`` by which its plan must
+        be back: before the stream samples past it (its lag-compensation lead included)."""
+        ctx, wall, now = self.ctx, time.monotonic(), self._mission_time()
+        assert ctx.stream is not None and now is not None
+        ahead = ctx.stream.max_lead + SWITCH_MARGIN
+        return [wall + ctx.config.wall(t - ahead - now) for t in switches]
+
     def _lead(self, expected: float) -> float:
         """Sim s from now to a switch instant for a computation expected to take ``expected``
         wall s: after every setpoint sampled before it is ready, the stream's lag-compensation
@@ -298,16 +308,19 @@ class Replanner:
         started = time.monotonic()
         if states is None and await self._kept(names, head, now, t_switch, mission_plan):
             return
-        # a failed try, then a switch a little later (a local planner, other directions);
-        # only instants that leave the plan half a second
-        switches = [t_switch + RETRY_STEP * k for k in range(RETRIES + 1)]
-        switches = [t for t in switches if t <= mission_plan.t_end - 0.5]
+        # a failed try, then a switch later (a local planner, other directions), as much
+        # later as a try takes; only instants that leave the plan half a second
+        expected = self.last_duration or ctx.plan_seconds
+        step = max(RETRY_STEP, RETRY_FACTOR * ctx.config.speed_factor * expected)
+        switches = [t_switch + step * k for k in range(RETRIES + 1)]
+        switches = [t for t in switches if t <= mission_plan.t_end - 0.5] or [t_switch]
         result = await self._job(
             replan_job,
             ctx.mission,
             mission_plan,
             switches,
             states_at=states,
+            ready_by=self._ready_by(switches),
             tracking_tolerance=ctx.tracking_tolerance,
             known_at=now,
         )
