@@ -211,7 +211,8 @@ def test_fly_log_keeps_the_mission_and_plan_and_report_uses_them(
 
 def test_an_error_is_printed_once(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """A drone failing preflight (its origin 50 m off, 20 m allowed): the reason once, on
-    stderr, nothing armed; no "error:" event line repeating it on stdout."""
+    stderr, nothing armed; no "error:" event line repeating it on stdout, and no "preflight ok"
+    said of the other drone."""
 
     async def main() -> int:
         n = 2
@@ -227,3 +228,4 @@ def test_an_error_is_printed_once(tmp_path: Path, capsys: pytest.CaptureFixture[
     both = captured.out + captured.err
     assert both.count("20 m allowed") == 1, both
     assert "preflight failed" in captured.err and "error:" not in captured.out
+    assert "preflight ok" not in both  # d2 passed its own checks, but the fleet failed

@@ -145,8 +145,6 @@ def preflight(ctx: FlightContext) -> None:
         if why:
             problems.append(f"{a.id}: {'; '.join(why)}")
             a.set_stage(Stage.FAILED, "preflight")
-        else:
-            a.set_stage(Stage.PREFLIGHT_OK, f"origin offset {np.round(a.offset, 2).tolist()}")
     if not problems:
         _level_grounds(ctx)
         problems = _fleet_problems(ctx)
@@ -159,6 +157,9 @@ def preflight(ctx: FlightContext) -> None:
     ctx.flavor = flavors.pop()
     if ctx.autopilot_takeoff and not ctx.airborne_start:
         _check_vertical_climb(ctx)
+    # only once nothing failed: "preflight ok" is never said of a fleet that failed it
+    for a in ctx.agents:
+        a.set_stage(Stage.PREFLIGHT_OK, f"origin offset {np.round(a.offset, 2).tolist()}")
     _warn_shared_radios(ctx)
 
 
