@@ -26,9 +26,6 @@ from dataclasses import dataclass
 
 import daqp
 import numpy as np
-import osqp
-import piqp
-import scipy.sparse as sp
 
 from .. import bezier
 from .basis import Basis, cost_matrices, cost_value, fit_free_points
@@ -731,6 +728,11 @@ def _solve_daqp(hess, q, a_mat, lower, upper, x0):
 
 
 def _solve_piqp(hess, q, a_mat, lower, upper, x0):
+    # imported when a large fleet needs them: with scipy.sparse they are half of a small
+    # mission's planning process (its start-up)
+    import piqp
+    import scipy.sparse as sp
+
     solver = piqp.SparseSolver()
     solver.settings.verbose = False
     solver.setup(sp.csc_matrix(np.triu(hess)), q, None, None, sp.csc_matrix(a_mat), lower, upper)
@@ -741,6 +743,9 @@ def _solve_piqp(hess, q, a_mat, lower, upper, x0):
 
 
 def _solve_osqp(hess, q, a_mat, lower, upper, x0):
+    import osqp  # only when asked for (solver="osqp"): it imports scipy.sparse and jinja2
+    import scipy.sparse as sp
+
     solver = osqp.OSQP()
     solver.setup(
         sp.triu(sp.csc_matrix(hess), format="csc"),
