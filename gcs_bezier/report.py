@@ -40,6 +40,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
@@ -126,6 +127,7 @@ class FlightReport:
     first_plan: Plan | None = None  # the plan before the first switch in flight, if any
     switches: list[Switch] = field(default_factory=list)  # the replans flown (report_replans)
     world: Any = None  # the mission file read (its obstacles), if one was
+    legs: list[Any] = field(default_factory=list)  # a resumed flight's legs (report_legs.Leg)
 
     @property
     def max_tracking_error(self) -> float | None:
@@ -145,8 +147,11 @@ class FlightReport:
         return self.tracks[int(a[k])].id, self.tracks[int(b[k])].id, float(self.sep_t[k])
 
     def summary_lines(self) -> list[str]:
-        r = self.safety_distance
-        r_text = f"R = {r:g} m" if r is not None else "R unknown"
+        """The summary's lines (a resumed flight's: :func:`.report_legs.legs_summary`)."""
+        if self.legs:
+            from .report_legs import legs_summary
+
+            return legs_summary(self)
         rows: list[tuple[str, str]] = [
             ("mission", f"{self.mission} ({len(self.tracks)} drones)"),
         ]
@@ -162,43 +167,57 @@ class FlightReport:
         if not self.clock_started:
             rows.append(("mission clock", "never started: the flight ended before it (times "
                                           "are sim seconds from the last setpoint)"))  # fmt: skip
-        e = self.tracking_tolerance
-        if e is not None:
-            worst = self.max_tracking_error
-            certified = f"plans certified {r + 2 * e:g} m apart (R + 2e)" if r is not None else ""
-            measured = "no tracking measured"
-            if worst is not None:
-                measured = f"max tracking {worst:.3f} m measured, " + (
-                    "within e" if worst <= e else "ABOVE e"
-                )
-            rows.append(("tracking budget", f"e = {e:g} m: {certified}; {measured}"))
-        close = self.closest()
-        if close is not None and self.min_separation is not None:
-            a, b, t = close
-            verdict = ""
-            if r is not None:
-                verdict = ", above R" if self.min_separation >= r else ", BELOW R"
-            rows.append(
-                (
-                    "min separation",
-                    f"{self.min_separation:.3f} m measured ({a}-{b} at t = {t:.2f} s; "
-                    f"{r_text}{verdict})",
-                )
-            )
-        else:
-            rows.append(("min separation", f"n/a (fewer than two drones; {r_text})"))
-        width = max(len(k) for k, _ in rows)
-        out = [f"{k:<{width}}  {v}" for k, v in rows]
+        rows += self.budget_rows()
+        rows.append(self.separation_row(lambda t: f"t = {t:.2f} s"))
+        out = table(rows)
         out.append("per drone (measured from telemetry, fleet frame):")
         for tr in self.tracks:
             mte, mtt = tr.max_tracking_error, tr.max_tracking_time
             track = "n/a" if mte is None else f"{mte:.3f} m at t = {mtt:.2f} s"
-            arr = (
-                "n/a (did not arrive)" if tr.arrival_error is None else f"{tr.arrival_error:.3f} m"
-            )
-            out.append(f"  {tr.id}: max tracking error {track}, arrival error {arr}")
+            out.append(f"  {tr.id}: max tracking error {track}, arrival error {arrival_text(tr)}")
         out.append("times: mission time in sim seconds, 0 = mission clock start")
         return out
+
+    def budget_rows(self) -> list[tuple[str, str]]:
+        """The tracking budget e and the worst tracking measured against it (none without e)."""
+        e, r = self.tracking_tolerance, self.safety_distance
+        if e is None:
+            return []
+        worst = self.max_tracking_error
+        certified = f"plans certified {r + 2 * e:g} m apart (R + 2e)" if r is not None else ""
+        measured = "no tracking measured"
+        if worst is not None:
+            measured = f"max tracking {worst:.3f} m measured, " + (
+                "within e" if worst <= e else "ABOVE e"
+            )
+        return [("tracking budget", f"e = {e:g} m: {certified}; {measured}")]
+
+    def separation_row(self, when: Callable[[float], str]) -> tuple[str, str]:
+        """The smallest measured separation, the pair, ``when(t)`` it was, and R."""
+        r = self.safety_distance
+        r_text = f"R = {r:g} m" if r is not None else "R unknown"
+        close = self.closest()
+        if close is None or self.min_separation is None:
+            return ("min separation", f"n/a (fewer than two drones; {r_text})")
+        a, b, t = close
+        verdict = ""
+        if r is not None:
+            verdict = ", above R" if self.min_separation >= r else ", BELOW R"
+        return (
+            "min separation",
+            f"{self.min_separation:.3f} m measured ({a}-{b} at {when(t)}; {r_text}{verdict})",
+        )
+
+
+def table(rows: list[tuple[str, str]]) -> list[str]:
+    """``key  value`` lines, the values aligned."""
+    width = max(len(k) for k, _ in rows)
+    return [f"{k:<{width}}  {v}" for k, v in rows]
+
+
+def arrival_text(tr: DroneTrack) -> str:
+    """A drone's arrival error as the summary says it."""
+    return "n/a (did not arrive)" if tr.arrival_error is None else f"{tr.arrival_error:.3f} m"
 
 
 # --------------------------------------------------------------------------------- reading
@@ -340,12 +359,17 @@ def _analyse(d: Path, rows: list[dict[str, Any]], mission_path: str | None) -> F
     at = [i for i, r in enumerate(rows) if r["kind"] == "plan"]
     if not at:
         raise ReportError(f"{log}: no plan in the log (the flight never got that far)")
+    from .report_legs import analyse_legs, leg_bounds
+
+    bounds = leg_bounds(rows, at)
+    if len(bounds) > 1:  # resumed after a link loss: every leg, each on its own clock
+        return analyse_legs(d, rows, mission_path, bounds)
     first = Plan.from_dict(rows[at[-1]]["plan"], str(log))
     mission_start = float(rows[at[-1]].get("mission_start", 0.0))
     if first.dims != 3:
         raise ReportError(f"{log}: the plan is {first.dims}-D; a flight is 3-D")
-    # a flight resumed after a link loss logs a new plan: measure the flight of the last one,
-    # against what it flew in the end (its replans in flight joined on)
+    # planned again after the takeoff: measure the flight of the last plan, against what it
+    # flew in the end (its replans in flight joined on)
     since = float(rows[at[-1]]["t"])
     plan = final_plan(rows, since, first, str(log))
     sp = [r for r in rows if r["kind"] == "setpoint" and r["t"] >= since]
@@ -442,6 +466,24 @@ def _track(
     tracking only where the mission clock ran: ``followed``)."""
     tr = plan.trajectories[i]
     drone = tr.id
+    t_wall, pos = measured_positions(log, rows, drone, sp, k)
+    t = mission_time(t_wall)
+    follow = (t >= 0.0) & (t <= plan.t_end) & followed
+    err = (
+        np.linalg.norm(pos[follow] - tr.position(t[follow]), axis=-1)
+        if follow.any()
+        else np.zeros(0)
+    )
+    goal = np.asarray(tr.position(plan.t_end), dtype=float)
+    arrival = _arrival(rows, drone, t_wall, pos, goal)
+    return DroneTrack(drone, t, pos, t[follow], err, arrival, goal)
+
+
+def measured_positions(
+    log: Path, rows: list[dict[str, Any]], drone: str, sp: list[dict[str, Any]], k: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The drone's measured positions in the fleet frame (each through the frame offset of
+    the setpoint in ``sp`` sent closest in time) and when it measured them, in log time."""
     sps = [r for r in sp if r.get("drone") == drone]
     if not sps:
         raise ReportError(f"{log}: no setpoint for {drone}")
@@ -461,28 +503,18 @@ def _track(
     j = np.clip(np.searchsorted(sp_t, t_wall), 0, len(sp_t) - 1)
     j_prev = np.clip(j - 1, 0, len(sp_t) - 1)
     nearest = np.where(np.abs(sp_t[j_prev] - t_wall) < np.abs(sp_t[j] - t_wall), j_prev, j)
-    pos = local + offset[nearest]
-    t = mission_time(t_wall)
-    follow = (t >= 0.0) & (t <= plan.t_end) & followed
-    err = (
-        np.linalg.norm(pos[follow] - tr.position(t[follow]), axis=-1)
-        if follow.any()
-        else np.zeros(0)
-    )
-    goal = np.asarray(tr.position(plan.t_end), dtype=float)
-    arrival = _arrival(rows, drone, t_wall, pos, goal)
-    return DroneTrack(drone, t, pos, t[follow], err, arrival, goal)
+    return t_wall, local + offset[nearest]
 
 
-def _separation(tracks: list[DroneTrack]) -> tuple[np.ndarray, ...]:
-    """Separation on one grid over the whole flight, between the drones that have telemetry
-    at each instant (a lost drone's track ends; the others are still measured): (grid, min
-    distance, pair), only where at least two drones are measured."""
+def _separation(tracks: list[DroneTrack], step: float = SEPARATION_STEP) -> tuple[np.ndarray, ...]:
+    """Separation on one grid (of ``step``) over the whole flight, between the drones that
+    have telemetry at each instant (a lost drone's track ends; the others are still
+    measured): (grid, min distance, pair), only where at least two drones are measured."""
     if len(tracks) < 2:
         return (np.zeros(0),) * 2 + (np.zeros(0, dtype=int),) * 2
     lo = min(float(tr.t.min()) for tr in tracks)
     hi = max(float(tr.t.max()) for tr in tracks)
-    grid = np.append(np.arange(lo, hi, SEPARATION_STEP), hi)
+    grid = np.append(np.arange(lo, hi, step), hi)
     stack, covered = [], []
     for k, tr in enumerate(tracks):
         o = np.argsort(tr.t, kind="stable")  # a message held back comes late
@@ -522,23 +554,17 @@ def _arrival(
 
 
 def draw_report(rep: FlightReport, path: str | os.PathLike[str]) -> None:
-    """Planned vs flown (top view, altitude), separation with R, tracking error per drone."""
+    """Planned vs flown (top view, altitude), separation with R, tracking error per drone (a
+    resumed flight's: :func:`.report_legs.draw_legs`)."""
+    if rep.legs:
+        from .report_legs import draw_legs
+
+        draw_legs(rep, path)
+        return
     s = sample_plan(rep.plan)
     n = len(rep.tracks)
     colours = _colours(n)
-    fig = Figure(figsize=(13, 8.5), dpi=110)
-    FigureCanvasAgg(fig)
-    gs = fig.add_gridspec(
-        3,
-        2,
-        width_ratios=[1.05, 1.0],
-        left=0.06,
-        right=0.985,
-        bottom=0.07,
-        top=0.9,
-        wspace=0.18,
-        hspace=0.14,
-    )
+    fig, gs = report_figure()
 
     # Top view: planned dashed, flown solid.
     ax = fig.add_subplot(gs[:, 0])
@@ -553,30 +579,70 @@ def draw_report(rep: FlightReport, path: str | os.PathLike[str]) -> None:
     _lines(ax, s.pos[:, :, 1], s.pos[:, :, 0], colours, linewidths=1.0, linestyles="--", alpha=0.8)
     for c, tr in zip(colours, rep.tracks, strict=True):
         ax.plot(tr.pos[:, 1], tr.pos[:, 0], color=c, lw=1.8, alpha=0.9, zorder=3)
+    handles = draw_top_common(ax, rep, colours)
+
+    axes = timelines(fig, gs, rep)
+    for axr in axes:
+        for x, label in ((0.0, "clock start"), (rep.mission_start, "mission part"),
+                         (rep.plan.t_end, "plan end")):  # fmt: skip
+            axr.axvline(x, color=_GREY, lw=0.8, ls=":")
+            if axr is axes[0]:
+                axr.annotate(label, (x, 1.0), xycoords=("data", "axes fraction"), xytext=(2, -9),
+                             textcoords="offset points", fontsize=7, color=_GREY)  # fmt: skip
+    axes[-1].set_xlabel("mission time [s] (sim seconds; 0 = mission clock start)")
+
+    ax = axes[0]
+    _lines(ax, s.t, -s.pos[:, :, 2], colours, linewidths=1.0, linestyles="--", alpha=0.8)
+    for c, tr in zip(colours, rep.tracks, strict=True):
+        ax.plot(tr.t, -tr.pos[:, 2], color=c, lw=1.4)
+    ax.set_ylabel("altitude [m]\n(flown -, planned --)", fontsize=8)
+    draw_separation(axes[1], rep)
+    for c, tr in zip(colours, rep.tracks, strict=True):
+        axes[2].plot(tr.tracking_t, tr.tracking, color=c, lw=1.2, label=tr.id)
+    tracking_axis(axes[2], rep)
+
+    if rep.switches:
+        draw_switches(top_view, axes, rep.plan, rep.switches)
+        top_view.legend(handles=[*handles[:10], Line2D([], [], ls="", marker="X", color="#6a3d9a",
+                   label="replanned from here (k)"), Line2D([], [], color="0.3", lw=0.8, ls=":",
+                   label="planned before the replans")], fontsize=7, loc="upper right",
+                   framealpha=0.85, ncols=2)  # fmt: skip
+    title(fig, rep, f"plan {rep.plan.t_end:.1f} s")
+    fig.savefig(os.fspath(path))
+
+
+def report_figure() -> tuple[Figure, Any]:
+    """The report's figure and its grid: the top view left, three time axes right."""
+    fig = Figure(figsize=(13, 8.5), dpi=110)
+    FigureCanvasAgg(fig)
+    gs = fig.add_gridspec(
+        3,
+        2,
+        width_ratios=[1.05, 1.0],
+        left=0.06,
+        right=0.985,
+        bottom=0.07,
+        top=0.9,
+        wspace=0.18,
+        hspace=0.14,
+    )
+    return fig, gs
+
+
+def draw_top_common(
+    ax: Axes, rep: FlightReport, colours: list[Any], t_name: str = "t"
+) -> list[Line2D]:
+    """First positions, goals, the closest approach (at ``t_name`` =), the view's style and
+    legend (handles returned, to extend)."""
+    n = len(rep.tracks)
+    for c, tr in zip(colours, rep.tracks, strict=True):
         ax.plot(tr.pos[0, 1], tr.pos[0, 0], "o", color=c, mec="k", mew=0.6, ms=6, zorder=5)
         ax.plot(tr.goal[1], tr.goal[0], "*", color=c, mec="k", mew=0.5, ms=12, zorder=5)
         ax.annotate(
             tr.id, (tr.pos[0, 1], tr.pos[0, 0]), xytext=(4, 4), textcoords="offset points",
             fontsize=8, color=c,
         )  # fmt: skip
-    close = rep.closest()
-    if close is not None:
-        a, b, t = close
-        pts = []
-        for who in (a, b):
-            tr = next(x for x in rep.tracks if x.id == who)
-            p = [float(np.interp(t, tr.t, tr.pos[:, k])) for k in range(3)]
-            pts.append(p)
-        ax.plot([pts[0][1], pts[1][1]], [pts[0][0], pts[1][0]], color=_BAD, lw=1.2, zorder=6)
-        ax.plot([p[1] for p in pts], [p[0] for p in pts], "D", color=_BAD, ms=5, zorder=6)
-        ax.annotate(
-            f"closest (measured): {a}-{b}, {rep.min_separation:.3f} m at t = {t:.2f} s",
-            (0.02, 0.02),
-            xycoords="axes fraction",
-            fontsize=8,
-            color=_BAD,
-            bbox={"boxstyle": "round", "fc": "white", "ec": _BAD, "alpha": 0.85},
-        )
+    _draw_closest(ax, rep, t_name)
     style_top_view(ax, "top view, fleet frame (north up)")
     handles = [
         Line2D([], [], color=c, lw=2, label=tr.id)
@@ -590,32 +656,49 @@ def draw_report(rep: FlightReport, path: str | os.PathLike[str]) -> None:
     ]
     ax.legend(handles=handles[:10] if n > 10 else handles, fontsize=7, loc="upper right",
               framealpha=0.85, ncols=2)  # fmt: skip
+    return handles
 
+
+def _draw_closest(ax: Axes, rep: FlightReport, t_name: str = "t") -> None:
+    """The closest measured approach on the top view: the pair joined, and its numbers."""
+    close = rep.closest()
+    if close is None:
+        return
+    a, b, t = close
+    pts = []
+    for who in (a, b):
+        tr = next(x for x in rep.tracks if x.id == who)
+        p = [float(np.interp(t, tr.t, tr.pos[:, k])) for k in range(3)]
+        pts.append(p)
+    ax.plot([pts[0][1], pts[1][1]], [pts[0][0], pts[1][0]], color=_BAD, lw=1.2, zorder=6)
+    ax.plot([p[1] for p in pts], [p[0] for p in pts], "D", color=_BAD, ms=5, zorder=6)
+    ax.annotate(
+        f"closest (measured): {a}-{b}, {rep.min_separation:.3f} m at {t_name} = {t:.2f} s",
+        (0.02, 0.02),
+        xycoords="axes fraction",
+        fontsize=8,
+        color=_BAD,
+        bbox={"boxstyle": "round", "fc": "white", "ec": _BAD, "alpha": 0.85},
+    )
+
+
+def timelines(fig: Figure, gs: Any, rep: FlightReport) -> list[Axes]:
+    """The three time axes (altitude, separation, tracking), sharing x over the tracks' span."""
     t_lo = min(0.0, min(float(tr.t[0]) for tr in rep.tracks))
     t_hi = max(float(tr.t[-1]) for tr in rep.tracks)
-    axes = []
+    axes: list[Axes] = []
     for row in range(3):
         axr = fig.add_subplot(gs[row, 1], sharex=axes[0] if axes else None)
         axr.grid(True, alpha=0.3)
-        for x, label in ((0.0, "clock start"), (rep.mission_start, "mission part"),
-                         (rep.plan.t_end, "plan end")):  # fmt: skip
-            axr.axvline(x, color=_GREY, lw=0.8, ls=":")
-            if row == 0:
-                axr.annotate(label, (x, 1.0), xycoords=("data", "axes fraction"), xytext=(2, -9),
-                             textcoords="offset points", fontsize=7, color=_GREY)  # fmt: skip
         if row < 2:
             axr.tick_params(labelbottom=False)
         axes.append(axr)
-    axes[-1].set_xlabel("mission time [s] (sim seconds; 0 = mission clock start)")
     axes[0].set_xlim(t_lo, t_hi)
+    return axes
 
-    ax = axes[0]
-    _lines(ax, s.t, -s.pos[:, :, 2], colours, linewidths=1.0, linestyles="--", alpha=0.8)
-    for c, tr in zip(colours, rep.tracks, strict=True):
-        ax.plot(tr.t, -tr.pos[:, 2], color=c, lw=1.4)
-    ax.set_ylabel("altitude [m]\n(flown -, planned --)", fontsize=8)
 
-    ax = axes[1]
+def draw_separation(ax: Axes, rep: FlightReport) -> None:
+    """The measured separation over time, with R (and R + 2e) below it."""
     r = rep.safety_distance
     if len(rep.sep):
         ax.plot(rep.sep_t, rep.sep, color="k", lw=1.3, label="min over pairs (telemetry)")
@@ -632,9 +715,10 @@ def draw_report(rep: FlightReport, path: str | os.PathLike[str]) -> None:
     ax.set_ylabel("separation [m]", fontsize=8)
     ax.legend(fontsize=7, loc="upper right")
 
-    ax = axes[2]
-    for c, tr in zip(colours, rep.tracks, strict=True):
-        ax.plot(tr.tracking_t, tr.tracking, color=c, lw=1.2, label=tr.id)
+
+def tracking_axis(ax: Axes, rep: FlightReport) -> None:
+    """The tracking axis around its curves: the budget e, limits, labels."""
+    n = len(rep.tracks)
     top = max((tr.max_tracking_error or 0.0) for tr in rep.tracks)
     if rep.tracking_tolerance:
         e = rep.tracking_tolerance
@@ -647,19 +731,16 @@ def draw_report(rep: FlightReport, path: str | os.PathLike[str]) -> None:
     if n <= 10:
         ax.legend(fontsize=7, loc="upper right", ncols=min(n, 5))
 
-    if rep.switches:
-        draw_switches(top_view, axes, rep.plan, rep.switches)
-        top_view.legend(handles=[*handles[:10], Line2D([], [], ls="", marker="X", color="#6a3d9a",
-                   label="replanned from here (k)"), Line2D([], [], color="0.3", lw=0.8, ls=":",
-                   label="planned before the replans")], fontsize=7, loc="upper right",
-                   framealpha=0.85, ncols=2)  # fmt: skip
 
+def title(fig: Figure, rep: FlightReport, plan_text: str) -> None:
+    """The figure's title (mission, drones, min separation, ``plan_text``) and result."""
+    r = rep.safety_distance
     ok = bool(rep.result_lines) and rep.result_lines[0].startswith("result: OK")
     sep_text = "n/a" if rep.min_separation is None else f"{rep.min_separation:.3f} m"
     r_text = f" (R = {r:g} m)" if r is not None else ""
     fig.suptitle(
-        f"{rep.mission}: {n} drones flown, min separation measured {sep_text}{r_text}, "
-        f"plan {rep.plan.t_end:.1f} s",
+        f"{rep.mission}: {len(rep.tracks)} drones flown, min separation measured {sep_text}"
+        f"{r_text}, {plan_text}",
         fontsize=12,
         x=0.06,
         ha="left",
@@ -668,7 +749,6 @@ def draw_report(rep: FlightReport, path: str | os.PathLike[str]) -> None:
     status = rep.result_lines[0].removeprefix("result: ") if rep.result_lines else "no result"
     fig.text(0.985, 0.975, status, color=_OK if ok else _BAD, fontsize=12, fontweight="bold",
              ha="right", va="top")  # fmt: skip
-    fig.savefig(os.fspath(path))
 
 
 def make_report(

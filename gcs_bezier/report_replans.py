@@ -5,6 +5,7 @@ as they were detected, and the points the fleet replanned from)."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -68,14 +69,23 @@ def final_plan(rows: list[dict[str, Any]], since: float, plan: Plan, where: str)
         return plan  # a corrupt replan line: the plan before it still says what was meant
 
 
-def draw_switches(top: Axes, timelines: list[Axes], plan: Plan, events: list[Switch]) -> None:
-    """Each switch on the top view (every drone's planned point at that instant, numbered) and
-    as a vertical line on the time axes."""
+def draw_switches(
+    top: Axes,
+    timelines: list[Axes],
+    plan: Plan,
+    events: list[Switch],
+    x_of: Callable[[float], float] | None = None,
+    prefix: str = "",
+) -> None:
+    """Each switch on the top view (every drone's planned point at that instant, numbered
+    ``prefix`` k) and as a vertical line on the time axes, at ``x_of(t)`` (default: the plan
+    time itself)."""
     for k, ev in enumerate(events, 1):
+        x = ev.t if x_of is None else x_of(ev.t)
         colour = _BRAKE if ev.kind == "braking" else _SWITCH
         pts = np.array([tr.position(ev.t) for tr in plan.trajectories])
         top.plot(pts[:, 1], pts[:, 0], "X", color=colour, mec="w", mew=0.6, ms=8, zorder=7)
-        label = f"{k}" if ev.kind == "replan" else f"{k} brake"
+        label = f"{prefix}{k}" if ev.kind == "replan" else f"{prefix}{k} brake"
         for p in pts:
             top.annotate(
                 label,
@@ -87,11 +97,11 @@ def draw_switches(top: Axes, timelines: list[Axes], plan: Plan, events: list[Swi
                 fontweight="bold",
             )
         for ax in timelines:
-            ax.axvline(ev.t, color=colour, lw=1.0, ls="-.", alpha=0.8)
+            ax.axvline(x, color=colour, lw=1.0, ls="-.", alpha=0.8)
         took = "" if ev.ms is None else f", {ev.ms:.0f} ms"
         timelines[0].annotate(
             f"{label}: {ev.appeared}{took}",
-            (ev.t, 0.0),
+            (x, 0.0),
             xycoords=("data", "axes fraction"),
             xytext=(2, 3 + 9 * ((k - 1) % 3)),
             textcoords="offset points",
