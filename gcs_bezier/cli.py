@@ -246,6 +246,7 @@ def build_parser() -> argparse.ArgumentParser:
         "log's summary)",
     )
     _add_fly_parser(sub)
+    _add_export_parser(sub)
     return parser
 
 
@@ -785,6 +786,61 @@ def cmd_check(args: argparse.Namespace) -> int:
     return EXIT_OK if report.ok else EXIT_NO_PLAN
 
 
+def _add_export_parser(sub: Any) -> None:
+    """The ``export`` subcommand's arguments (gcs_bezier/skyc.py does the work)."""
+    from .skyc import DEFAULT_TOLERANCE
+
+    x = sub.add_parser(
+        "export",
+        help="export a plan for onboard execution (Skybrush .skyc), certified after conversion",
+        description=(
+            "Convert PLAN to cubic Bézier pieces in Skybrush's NWU show frame, check the "
+            "converted trajectories against MISSION with the plan's tracking budget and write "
+            "them as a Skybrush show file (see docs/operations.md). Exit 0 if written; exit 1 "
+            "and write nothing if the conversion is not certified."
+        ),
+    )
+    x.add_argument("plan", metavar="PLAN.json", help="plan file")
+    x.add_argument("--mission", required=True, metavar="MISSION.yaml", help="mission file")
+    x.add_argument(
+        "--format", choices=("skyc",), default="skyc", help="skyc: a Skybrush show (default)"
+    )
+    x.add_argument("-o", "--output", required=True, metavar="SHOW.skyc", help="file to write")
+    x.add_argument(
+        "--tolerance",
+        type=_positive_float,
+        default=DEFAULT_TOLERANCE,
+        metavar="M",
+        help="largest distance (m) of the cubic pieces from the plan (default: %(default)g)",
+    )
+    x.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    """``gcs-bezier export``: write the Skybrush show if its conversion is certified."""
+    from .skyc import SkycExportError, export_skyc
+
+    try:
+        plan = Plan.load(args.plan)
+    except PlanFormatError as exc:
+        raise UsageError(str(exc)) from None
+    mission = _load_mission(args.mission)
+    out = Path(args.output)
+    _writable_target(out, "show file")
+    try:
+        done = export_skyc(plan, mission, out, args.tolerance)
+    except SkycExportError as exc:
+        _err(f"not exported: {exc}")
+        return EXIT_NO_PLAN
+    if not args.quiet:
+        print(
+            f"{out}: {len(done.plan.trajectories)} drones, {done.pieces} cubic pieces each, "
+            f"within {done.deviation:.3g} m of the plan (tolerance {done.tolerance:g} m); "
+            f"min separation {done.report.min_separation:.4g} m; {done.report.verdict()}"
+        )
+    return EXIT_OK
+
+
 def cmd_bench(argv: list[str]) -> int:
     """``gcs-bezier bench ARGS``: hand every argument to ``gcs_bezier.bench.main``."""
     from . import bench
@@ -1031,6 +1087,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             "demo": cmd_demo,
             "fly": cmd_fly,
             "report": cmd_report,
+            "export": cmd_export,
         }
         status = commands[args.command](args)
         sys.stdout.flush()  # a closed output pipe shows up here, not at interpreter exit
