@@ -227,6 +227,7 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"sim seconds per wall second of the mock fleet (default: {DEMO_SPEED:g}; "
         "paper-ex1: 2)",
     )
+    _add_http_args(d)
 
     r = sub.add_parser(
         "report",
@@ -312,7 +313,7 @@ def _add_fly_parser(sub: Any) -> None:
         metavar="DIR",
         help="write the JSON-lines flight log into DIR, with the mission file as given "
         "(DIR/mission.yaml) and the certified plan (DIR/plan.json): what gcs-bezier report DIR "
-        "reads",
+        "reads; and every link's frames as DIR/flight.tlog (MAVProxy / QGroundControl replay)",
     )
     f.add_argument(
         "--obstacle-feed",
@@ -419,6 +420,86 @@ def _add_fly_parser(sub: Any) -> None:
         help="refuse a drone whose origin is farther than this from the mission origin "
         "(default: %(default)s)",
     )
+    _add_ground_args(f)
+    _add_http_args(f)
+
+
+def _http_address(text: str) -> str:
+    """A ``--http`` address: ``HOST:PORT`` or ``PORT`` (loopback)."""
+    from .web import parse_address
+
+    try:
+        parse_address(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
+def _add_http_args(p: argparse.ArgumentParser) -> None:
+    """The live view in a browser (gcs_bezier.web): ``--http``, ``--http-control``."""
+    p.add_argument(
+        "--http",
+        type=_http_address,
+        metavar="HOST:PORT",
+        help="serve a live view of the flight to a browser, e.g. 127.0.0.1:8080 (a PORT alone: "
+        "this machine only; another address must be given as an IP and is warned about)",
+    )
+    p.add_argument(
+        "--http-control",
+        action="store_true",
+        help="with --http: the page's hold all / land all buttons work (off: they answer 403)",
+    )
+
+
+def _link_url_arg(text: str) -> str:
+    """A ``--forward`` URL, checked as a link URL is (with a suggestion when refused)."""
+    from .link import LinkError, parse_url
+
+    try:
+        parse_url(text)
+    except LinkError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
+def _mavlink_id(text: str) -> int:
+    if not text.isdigit() or not 1 <= int(text) <= 255:
+        raise argparse.ArgumentTypeError(f"a MAVLink id is 1..255, got {text!r}")
+    return int(text)
+
+
+def _add_ground_args(f: argparse.ArgumentParser) -> None:
+    """``fly``'s ground identity and ground stations alongside (QGroundControl)."""
+    f.add_argument(
+        "--ground-system-id",
+        type=_mavlink_id,
+        default=254,
+        metavar="N",
+        help="this ground's MAVLink system id (default: %(default)s; QGroundControl is 255)",
+    )
+    f.add_argument(
+        "--ground-component-id",
+        type=_mavlink_id,
+        default=190,
+        metavar="N",
+        help="this ground's MAVLink component id (default: %(default)s)",
+    )
+    f.add_argument(
+        "--forward",
+        action="append",
+        default=[],
+        type=_link_url_arg,
+        metavar="URL",
+        help="relay every vehicle's traffic to a ground station and its frames back, e.g. "
+        "udpout://127.0.0.1:14550 for QGroundControl (repeatable); a mode change from it "
+        "takes that drone over: the service stops commanding it, the others hold",
+    )
+    f.add_argument(
+        "--forward-trust",
+        action="store_true",
+        help="with signing: sign the ground station's unsigned frames with the fleet's key "
+        "instead of refusing them",
+    )
 
 
 def cmd_fly(args: argparse.Namespace) -> int:
@@ -433,6 +514,10 @@ def cmd_fly(args: argparse.Namespace) -> int:
     if args.replan_drift is not None and not args.replan_drift < 1.0:
         raise UsageError(f"--replan-drift: a share of e below 1 (got {args.replan_drift:g})")
     key, allow_unsigned = _signing(args, mission)
+    if args.http_control and not args.http:
+        raise UsageError("--http-control needs --http HOST:PORT")
+    if args.forward_trust and (key is None or not args.forward):
+        raise UsageError("--forward-trust needs --forward and a signing key")
     plan_out = Path(args.plan_out) if args.plan_out else None
     if plan_out is not None:
         _writable_target(plan_out, "plan")
@@ -460,6 +545,12 @@ def cmd_fly(args: argparse.Namespace) -> int:
         replan_drift=args.replan_drift,
         traffic_radius=args.traffic_radius,
         traffic_drone_radius=args.traffic_drone_radius,
+        ground_system_id=args.ground_system_id,
+        ground_component_id=args.ground_component_id,
+        forward=tuple(args.forward),
+        forward_trust=args.forward_trust,
+        http=args.http,
+        http_control=args.http_control,
     )
     try:
         result = asyncio.run(fly_mission(mission, config, handle_signals=True, status=True))
@@ -886,10 +977,12 @@ def fly_demo(
     speed_factor: float = DEMO_SPEED,
     model: str = DEMO_MODEL,
     defaults: dict[str, Any] | None = None,
+    http: str | None = None,
+    http_control: bool = False,
 ) -> int:
     """Fly ``mission_path`` against an in-process mock fleet; log, report and verdict.
     ``defaults``: the scenario's ``origin`` and ``tracking_tolerance`` where the mission has
-    none."""
+    none; ``http``: the live view's address (``fly --http``)."""
     import asyncio
 
     import yaml
@@ -950,6 +1043,8 @@ def fly_demo(
                         connect_timeout=10.0,
                         log_dir=out_dir,
                         clamp_limits=True,  # the paper's limits exceed PX4's defaults
+                        http=http,
+                        http_control=http_control,
                     ),
                     say=lambda line: print(line, flush=True),
                 )
@@ -1030,7 +1125,11 @@ def cmd_demo(args: argparse.Namespace) -> int:
     if args.plan_only:
         return run_demo(Path(args.out), mission)
     speed = args.speed_factor if args.speed_factor is not None else speed
-    return fly_demo(Path(args.out), mission, speed, args.model, defaults)
+    if args.http_control and not args.http:
+        raise UsageError("--http-control needs --http HOST:PORT")
+    return fly_demo(
+        Path(args.out), mission, speed, args.model, defaults, args.http, args.http_control
+    )
 
 
 def _with_defaults(mission: Mission, defaults: dict[str, Any]) -> Mission:

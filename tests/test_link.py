@@ -488,7 +488,7 @@ class FakeVehicle:
             f"udpout://127.0.0.1:{port}",
             system_id=1,
             component_id=1,
-            peer_system=255,
+            peer_system=254,  # the ground (GROUND_SYSTEM_ID)
             peer_component=None,
             signing_key=key,
         )

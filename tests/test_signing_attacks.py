@@ -111,7 +111,7 @@ def test_forged_frame_claiming_the_ground_does_not_silence_it_on_the_mock() -> N
                 hb = M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID,
                                                  0, 0, 0, 3)  # fmt: skip
                 for lid in range(256):  # whatever link id the ground signs with
-                    inject(frame(hb, 255, 190, WRONG_KEY, ts, lid), vlink.local_port)
+                    inject(frame(hb, 254, 190, WRONG_KEY, ts, lid), vlink.local_port)
                 await asyncio.sleep(0.3)
                 assert vlink.stats["bad_signature"] >= 256
                 result = await link.arm()

@@ -118,7 +118,7 @@ class MavConnection:
         self,
         url: str | LinkURL,
         *,
-        system_id: int = 255,
+        system_id: int = 254,
         component_id: int = mavlink.MAV_COMP_ID_MISSIONPLANNER,
         peer_system: int | None = None,
         peer_component: int | None = mavlink.MAV_COMP_ID_AUTOPILOT1,

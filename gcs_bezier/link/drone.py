@@ -46,9 +46,19 @@ from .peer import DuplicatePeer
 from .telemetry import DATA_STREAMS, DEFAULT_RATES, REQUEST_ONCE, TelemetryState
 from .url import LinkURL
 
-__all__ = ["DroneLink", "TYPE_MASK_PVA", "TYPE_MASK_PVA_YAW"]
+__all__ = [
+    "DroneLink",
+    "GROUND_COMPONENT_ID",
+    "GROUND_SYSTEM_ID",
+    "TYPE_MASK_PVA",
+    "TYPE_MASK_PVA_YAW",
+]
 
 M = mavlink
+#: this ground's MAVLink identity by default: not QGroundControl's own 255 / 190, so that a
+#: station alongside (:mod:`.forward`) and its vehicles' answers to it are told apart
+GROUND_SYSTEM_ID = 254
+GROUND_COMPONENT_ID = M.MAV_COMP_ID_MISSIONPLANNER  # 190
 #: position + velocity + acceleration, yaw and yaw rate ignored (1024 | 2048)
 TYPE_MASK_PVA = M.POSITION_TARGET_TYPEMASK_YAW_IGNORE | M.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
 #: position + velocity + acceleration + yaw, yaw rate ignored (2048)
@@ -114,8 +124,9 @@ class DroneLink:
     """One drone: connection, ground heartbeat, telemetry state, commands, setpoints.
 
     ``system_id``: the drone's MAVLink system id; None locks onto the first autopilot heard.
-    ``ground_system_id`` / ``ground_component_id``: this station's identity (255 / 190
-    MAV_COMP_ID_MISSIONPLANNER; 191 MAV_COMP_ID_ONBOARD_COMPUTER on a companion).
+    ``ground_system_id`` / ``ground_component_id``: this station's identity (254 / 190
+    MAV_COMP_ID_MISSIONPLANNER, :data:`GROUND_SYSTEM_ID`: QGroundControl is 255 / 190; 191
+    MAV_COMP_ID_ONBOARD_COMPUTER on a companion).
     ``signing_key``: 32 bytes, 64 hex digits or a passphrase; outgoing frames are signed and
     unsigned incoming ones dropped unless ``allow_unsigned``; ``signing_link_id`` None picks one
     no other link of this process uses; the outgoing timestamp persists in
@@ -131,8 +142,8 @@ class DroneLink:
         url: str | LinkURL,
         *,
         system_id: int | None = None,
-        ground_system_id: int = 255,
-        ground_component_id: int = M.MAV_COMP_ID_MISSIONPLANNER,
+        ground_system_id: int = GROUND_SYSTEM_ID,
+        ground_component_id: int = GROUND_COMPONENT_ID,
         signing_key: bytes | str | None = None,
         allow_unsigned: bool = False,
         signing_link_id: int | None = None,

@@ -7,6 +7,9 @@ byte stream has one parser, however many vehicles speak on it) and hands every f
 connection of its source system id; frames of a system no connection claims go to a
 connection still waiting to lock onto an autopilot, if there is one, else they are counted
 as foreign by all and handed to :attr:`LinkHub.foreign_handlers` (traffic, :mod:`.traffic`).
+Taps see the raw traffic of the link whoever it is for: :attr:`LinkHub.rx_taps` every frame
+parsed (before routing, unknown message ids included), :attr:`LinkHub.tx_taps` every frame
+sent (the ``.tlog``, :mod:`.tlog`, and the ground-station forward, :mod:`.forward`).
 Each connection sends on the shared transport, to its own vehicle's
 locked address (a listening UDP port may hear several vehicles from several addresses).
 
@@ -65,6 +68,10 @@ class LinkHub:
         self._opening: asyncio.Future[None] | None = None
         #: ``handler(msg, monotonic_time)`` for every frame of a system no connection claims
         self.foreign_handlers: list[Callable[[Any, float], None]] = []
+        #: ``tap(msg, monotonic_time)`` for every frame parsed, before routing
+        self.rx_taps: list[Callable[[Any, float], None]] = []
+        #: ``tap(frame_bytes)`` for every frame sent
+        self.tx_taps: list[Callable[[bytes], None]] = []
 
     # ------------------------------------------------------------------ registry
     @classmethod
@@ -137,10 +144,21 @@ class LinkHub:
             mid = m.get_msgId()
             if mid == mavlink.MAVLINK_MSG_ID_BAD_DATA:
                 self._count("bad_crc" if "CRC" in str(getattr(m, "reason", "")) else "bad_data")
-            elif isinstance(m, mavlink.MAVLink_unknown):
+                continue
+            if self.rx_taps:
+                self._tap(self.rx_taps, m, now)
+            if isinstance(m, mavlink.MAVLink_unknown):
                 self._count("unknown_id")
             else:
                 self._route(m, addr, now)
+
+    def _tap(self, taps: list[Callable[..., None]], *args: Any) -> None:
+        for tap in taps:
+            try:
+                tap(*args)
+            except Exception:
+                self._count("handler_errors")
+                log.exception("%s: tap failed", self.url)
 
     def _route(self, m: Any, addr: Any, now: float) -> None:
         src = m.get_srcSystem()
@@ -164,8 +182,12 @@ class LinkHub:
 
     # ------------------------------------------------------------------ sending
     def send(self, data: bytes, addr: Any = None) -> bool:
-        """Send on the shared transport (to ``addr`` on a listening UDP port)."""
-        return self.transport.send(data, addr)
+        """Send on the shared transport (to ``addr`` on a listening UDP port); the
+        :attr:`tx_taps` see what went out."""
+        ok = self.transport.send(data, addr)
+        if ok and self.tx_taps:
+            self._tap(self.tx_taps, data)
+        return ok
 
     @classmethod
     def shared(cls, url: LinkURL) -> int:

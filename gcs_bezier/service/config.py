@@ -62,6 +62,7 @@ class Stage(StrEnum):
     DONE = "done"
     FAILED = "failed"
     LOST = "link lost"
+    OPERATOR = "operator"  # taken over (a mode the service did not command): not commanded
 
 
 class FlightError(Exception):
@@ -105,7 +106,14 @@ class FlightConfig:
     takeoff_tolerance: float = 0.2  # m below the takeoff altitude that counts as reached
     dry_run: bool = False  # connect, check, plan, print; arm nothing
     log_dir: str | Path | None = None
-    ground_system_id: int = 255
+    #: this ground's MAVLink identity (not QGroundControl's 255 / 190: see link/forward.py)
+    ground_system_id: int = 254
+    ground_component_id: int = 190
+    #: ground stations alongside (link URLs, link/forward.py): every vehicle's traffic to
+    #: them, their frames to the vehicles; an operator's takeover is respected
+    forward: tuple[str, ...] = ()
+    #: with signing: re-sign a forwarded station's unsigned frames instead of refusing them
+    forward_trust: bool = False
     signing_key: bytes | None = None  # 32-byte MAVLink 2 signing key (None: no signing)
     allow_unsigned: bool = False  # with a key: accept unsigned messages too
     lag_compensation: bool = True  # send setpoints ahead by the flavor's lag (service/lag.py)
@@ -131,6 +139,10 @@ class FlightConfig:
     #: state (service/replanning.py), before it reaches e and holds the fleet; None: never (the
     #: default: a drone off its plan has often used up the margin a certified replan needs)
     replan_drift: float | None = None
+    #: HOST:PORT of the live view in a browser (gcs_bezier/web; loopback unless an address
+    #: is given); ``http_control``: its hold all / land all buttons work (off: 403)
+    http: str | None = None
+    http_control: bool = False
 
     def __post_init__(self) -> None:
         if self.on_arrival not in (None, "hold", "land"):
@@ -156,6 +168,9 @@ class FlightConfig:
             value = getattr(self, name)
             if value is not None and not (value > 0 and math.isfinite(value)):
                 raise ValueError(f"{name} must be > 0, got {value}")
+        for name in ("ground_system_id", "ground_component_id"):
+            if not 1 <= getattr(self, name) <= 255:
+                raise ValueError(f"{name} must be 1..255, got {getattr(self, name)}")
         if self.signing_key is not None and len(self.signing_key) != 32:
             raise ValueError(f"a signing key has 32 bytes, got {len(self.signing_key)}")
 

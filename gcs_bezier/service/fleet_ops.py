@@ -144,7 +144,7 @@ async def _wait_up(ctx: FlightContext, a: DroneAgent) -> str | None:
 async def hold_airborne(ctx: FlightContext) -> None:
     """Before the stream: drones off the ground hold, watched until still; the armed ones
     on the ground are disarmed."""
-    live = [a for a in ctx.agents if a.link.alive]
+    live = [a for a in ctx.agents if a.commandable]  # not one the operator took
     flying = [a for a in live if a.airborne]
     grounded = [a for a in live if a.link.state.armed and not a.airborne]
     await asyncio.gather(*(a.link.disarm() for a in grounded), return_exceptions=True)
@@ -188,11 +188,10 @@ async def enter_offboard(ctx: FlightContext) -> None:
 async def disarm_all(ctx: FlightContext) -> None:
     """On the ground before the clock starts: disarm every drone heard that is not airborne
     (one whose arm was cut short may not have said yet that it armed), then hold mode."""
-    grounded = [a for a in ctx.agents if a.link.alive and not a.airborne]
+    live = [a for a in ctx.agents if a.commandable]  # not one the operator took
+    grounded = [a for a in live if not a.airborne]
     await asyncio.gather(*(a.link.disarm() for a in grounded), return_exceptions=True)
-    await asyncio.gather(
-        *(a.link.set_mode("hold") for a in ctx.agents if a.link.alive), return_exceptions=True
-    )
+    await asyncio.gather(*(a.link.set_mode("hold") for a in live), return_exceptions=True)
 
 
 async def hold_all(ctx: FlightContext, why: str) -> None:

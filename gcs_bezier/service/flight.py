@@ -33,13 +33,15 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import dataclasses
 import math
 import signal
 import time
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..link import Flavor
+from ..link import Flavor, GroundForward, LinkError, open_forwards
 from ..mission import Mission
 from ..plan import Plan
 from ..planar import lift_planar
@@ -72,6 +74,9 @@ from .replanning import Replanner
 from .status import DroneRow, FleetStatus, StatusDisplay
 from .traffic import TrafficTracker, open_traffic
 from .worker import PlanningWorker
+
+if TYPE_CHECKING:
+    from ..web import LiveView
 
 __all__ = [
     "DroneAgent",
@@ -113,6 +118,7 @@ class FlightService:
         self.replanner = Replanner(self.ctx)
         self._feed: ObstacleFeed | None = None
         self._traffic: TrafficTracker | None = None  # ADSB / foreign vehicles (.traffic)
+        self._forwards: list[GroundForward] = []  # ground stations alongside (--forward)
 
     # -- what tests and the status display read ----------------------------------------------
     @property
@@ -149,6 +155,15 @@ class FlightService:
     def request_abort(self, reason: str, status: int = EXIT_ABORTED) -> None:
         """Stop the flight: the fleet holds (frozen setpoints, then hold mode) and run returns."""
         self.ctx.request_abort(reason, status)
+
+    def request_stop(self, reason: str, land: bool = False) -> None:
+        """The operator's stop from elsewhere than the terminal (the browser view): what
+        Ctrl-C does (exit 130), the fleet then holding where it is or, with ``land``, landing
+        (``on_abort``; a lost link is not waited for, nor the flight resumed)."""
+        self.ctx.config = dataclasses.replace(
+            self.ctx.config, on_abort="land" if land else "hold", on_link_return="hold"
+        )
+        self.request_abort(reason, EXIT_INTERRUPTED)
 
     def loss_detection_time(self) -> float:
         """Sim seconds from a drone's last position to the fleet holding, at worst."""
@@ -238,7 +253,8 @@ class FlightService:
                 "obstacle a vertical cylinder"
             )
         ctx.frame = preflight.check_mission(ctx.mission)
-        await preflight.connect(ctx, self.monitor.on_position)
+        await self._open_forwards()
+        await preflight.connect(ctx, self.monitor.on_position, self._link_opened)
         preflight.preflight(ctx)
         await preflight.check_vehicle_limits(ctx)
         preflight.resolve_budget(ctx, self._explicit_tracking_limit)
@@ -269,6 +285,25 @@ class FlightService:
             tracking_tolerance=ctx.tracking_tolerance,
         )
 
+    async def _open_forwards(self) -> None:
+        """The ground stations alongside (``forward``, link/forward.py), before any link."""
+        ctx, cfg = self.ctx, self.ctx.config
+        try:
+            self._forwards = await open_forwards(
+                cfg.forward, signing_key=cfg.signing_key, trust=cfg.forward_trust,
+                on_takeover=self.monitor.operator_command, on_refused=ctx.say,
+            )  # fmt: skip
+        except LinkError as exc:
+            raise FlightError(EXIT_NOT_READY, f"forward: {exc}") from None
+        for fw in self._forwards:
+            ctx.say(f"forward: {fw.url} (every vehicle's traffic; the operator's frames back)")
+
+    def _link_opened(self, a: DroneAgent) -> None:
+        """A drone's link is open: into the ``.tlog`` and to the ground stations alongside."""
+        self.ctx.log.attach_link(a.link.conn.hub)
+        for fw in self._forwards:
+            fw.add_vehicle(a.link.conn)
+
     async def _shutdown(self) -> None:
         if self.ctx.stream is not None:
             self.ctx.stream.stop()
@@ -279,6 +314,7 @@ class FlightService:
             except (asyncio.CancelledError, Exception):
                 pass
         await asyncio.gather(*(a.link.close() for a in self.ctx.agents), return_exceptions=True)
+        await asyncio.gather(*(fw.close() for fw in self._forwards), return_exceptions=True)
 
     # -- flight ------------------------------------------------------------------------------
     def _send(
@@ -286,6 +322,8 @@ class FlightService:
     ) -> None:
         """SetpointStream callback: fleet frame -> the drone's local NED, one setpoint."""
         a = self.ctx.agent(drone)
+        if a.hands_off:
+            return  # taken over by the operator: not one more setpoint
         m = a.frame_map(self.ctx.fleet_frame)
         assert m is not None  # streamed only to drones whose origin is known
         local = m.to_local(pos)
@@ -578,15 +616,35 @@ async def fly_mission(
 ) -> FlightResult:
     """Fly ``mission``; with ``handle_signals``, Ctrl-C / SIGTERM hold the fleet and a second
     one cancels at once; with ``status``, a live table in a terminal (event lines elsewhere),
-    instead of ``say``."""
+    instead of ``say``; with ``config.http``, the live view in a browser (:mod:`gcs_bezier.web`)."""
+    from ..web import LiveView, tee
+
+    view = LiveView.from_config(config)
     if status:
         holder: list[FlightService] = []
         display = StatusDisplay(lambda: holder[0].snapshot())
-        service = FlightService(mission, config, display.say)
+        service = FlightService(mission, config, tee(view, display.say))
         holder.append(service)
         async with display:
-            return await _run_service(service, handle_signals)
-    return await _run_service(FlightService(mission, config, say), handle_signals)
+            return await _serve_and_run(view, service, handle_signals)
+    return await _serve_and_run(
+        view, FlightService(mission, config, tee(view, say)), handle_signals
+    )
+
+
+async def _serve_and_run(
+    view: LiveView | None, service: FlightService, signals: bool
+) -> FlightResult:
+    """The flight, with ``view`` served while it lasts (its address taken: exit 3, nothing
+    connected)."""
+    from ..web import serving
+
+    try:
+        async with serving(view, service):
+            return await _run_service(service, signals)
+    except FlightError as exc:
+        service.ctx.log.close()
+        return FlightResult(status=exc.status, reason=str(exc))
 
 
 async def _run_service(service: FlightService, handle_signals: bool) -> FlightResult:

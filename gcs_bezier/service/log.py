@@ -8,6 +8,10 @@ mission time ``t_plan`` and the fleet-frame and drone-local position, velocity a
 acceleration; a telemetry line the MAVLink message as ``msg`` (its type) and its fields; a
 tracking line the service's own tracking error ``error`` (m) of one LOCAL_POSITION_NED, at the
 mission time ``t_plan`` the vehicle measured it.
+
+Beside it, ``flight.tlog``: every frame of every link, received and sent, raw, in the format
+MAVProxy and QGroundControl replay (:mod:`gcs_bezier.link.tlog`); :meth:`FlightLog.attach_link`
+adds a link to it.
 """
 
 from __future__ import annotations
@@ -19,7 +23,9 @@ from typing import IO, Any
 
 import numpy as np
 
-__all__ = ["FlightLog", "LOG_NAME", "read_log"]
+from ..link import TLOG_NAME, LinkHub, TlogWriter
+
+__all__ = ["FlightLog", "LOG_NAME", "TLOG_NAME", "read_log"]
 
 LOG_NAME = "flight.jsonl"
 
@@ -43,6 +49,7 @@ class FlightLog:
         self.path: Path | None = None
         self._file: IO[str] | None = None
         self.lines = 0
+        self.tlog: TlogWriter | None = None
         if directory is not None:
             d = Path(directory)
             d.mkdir(parents=True, exist_ok=True)
@@ -50,6 +57,7 @@ class FlightLog:
             self._file = open(self.path, "w", encoding="utf-8", buffering=1 << 16)  # noqa: SIM115
             # t = monotonic - this: places the TIMESYNC requests (their ts1) on the log's clock
             self.write("log", monotonic_origin=self.t0)
+            self.tlog = TlogWriter(d / TLOG_NAME)
 
     @property
     def enabled(self) -> bool:
@@ -74,7 +82,15 @@ class FlightLog:
         mtype = fields.pop("mavpackettype", msg.get_type())
         self.write("telemetry", drone, msg=mtype, fields=fields)
 
+    def attach_link(self, hub: LinkHub | None) -> None:
+        """Record every frame of ``hub`` (both directions) in the ``.tlog``, if one is kept."""
+        if self.tlog is not None:
+            self.tlog.attach(hub)
+
     def close(self) -> None:
+        """Close the log and the ``.tlog``.  Idempotent."""
+        if self.tlog is not None:
+            self.tlog.close()
         if self._file is not None:
             self._file.close()
             self._file = None

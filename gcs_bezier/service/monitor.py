@@ -136,6 +136,28 @@ class Monitor:
             v = np.asarray(st.velocity if st.velocity is not None else (0.0, 0.0, 0.0), float)
             ctx.on_drift(a.id, t, meas, v)
 
+    # -- operator takeover -------------------------------------------------------------------
+    def operator_command(self, system_id: int, what: str) -> None:
+        """A ground station alongside (link/forward.py) sent ``what`` to the vehicle of
+        ``system_id``: that drone is the operator's from now on (:meth:`take_over`)."""
+        for a in self.ctx.agents:
+            if a.link.system_id == system_id and not a.hands_off:
+                self.take_over(a, f"{what} from the ground station")
+
+    def take_over(self, a: DroneAgent, why: str, abort: bool = True) -> None:
+        """``a`` is no longer commanded (no setpoint, no hold, no land: stage "operator");
+        the others hold (``abort``): the separation from a drone the service does not
+        command cannot be certified."""
+        if a.hands_off:
+            return
+        a.hands_off = True
+        a.set_stage(Stage.OPERATOR, why)
+        self.ctx.say(f"{a.id}: taken over by the operator ({why}): no longer commanded")
+        if abort:
+            self.ctx.request_abort(
+                f"{a.id} taken over by the operator ({why}); not commanded any more"
+            )
+
     # -- the periodic checks -----------------------------------------------------------------
     async def run(self) -> None:
         """Link loss, mode changes and the geofence of any drone make the fleet hold; the
@@ -186,11 +208,12 @@ class Monitor:
             # before its HEARTBEAT times out: the others must not fly on meanwhile
             a.set_stage(Stage.LOST, f"no position for {quiet:.2f} s")
             return f"{a.id}: link lost (telemetry silent)"
+        if a.hands_off:
+            return ""  # the operator has it (take_over): not the service's to watch
         if st.mode != a.link.mode_spec("offboard").name or not st.armed:
             what = "disarmed" if not st.armed else f"mode {st.mode}"
-            a.hands_off = True  # whoever took it has it: no hold, no land from here
-            a.set_stage(Stage.FAILED, f"left offboard by itself: {what}")
-            return f"{a.id} left offboard ({what}); not forced back"
+            self.take_over(a, f"left offboard by itself: {what}", abort=False)
+            return f"{a.id} left offboard ({what}): taken over; not forced back"
         p = a.fleet_position(self.ctx.fleet_frame)
         if fence is not None and p is not None and a.airborne and not fence.contains(p):
             where = np.round(p, 2).tolist()

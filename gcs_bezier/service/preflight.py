@@ -77,10 +77,14 @@ def check_mission(mission: Mission) -> FleetFrame:
 # ------------------------------------------------------------------------------- connect
 
 
-async def connect(ctx: FlightContext, on_position: Callable[[DroneAgent], None]) -> None:
+async def connect(
+    ctx: FlightContext,
+    on_position: Callable[[DroneAgent], None],
+    on_open: Callable[[DroneAgent], None] | None = None,
+) -> None:
     """One DroneLink per drone, opened; every drone ready (HEARTBEAT, position, origin) and,
     where it says so, passing its pre-arm checks. ``on_position`` gets every
-    LOCAL_POSITION_NED where it arrives."""
+    LOCAL_POSITION_NED where it arrives; ``on_open`` each drone whose link just opened."""
     cfg = ctx.config
     for i, d in enumerate(ctx.mission.drones):
         try:
@@ -88,6 +92,7 @@ async def connect(ctx: FlightContext, on_position: Callable[[DroneAgent], None])
                 d.link,
                 system_id=d.system_id,
                 ground_system_id=cfg.ground_system_id,
+                ground_component_id=cfg.ground_component_id,
                 link_timeout=cfg.link_loss_timeout,
                 clock_rate=cfg.speed_factor,
                 signing_key=cfg.signing_key,
@@ -106,6 +111,8 @@ async def connect(ctx: FlightContext, on_position: Callable[[DroneAgent], None])
             await a.link.open()
         except LinkError as exc:
             raise FlightError(EXIT_NOT_READY, f"{a.id}: {exc}") from None
+        if on_open is not None:
+            on_open(a)
         a.set_stage(Stage.CONNECTING, a.drone.link)
     results = await asyncio.gather(*(_ready(a, cfg) for a in ctx.agents))
     errors = [e for e in results if e]
