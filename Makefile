@@ -22,6 +22,7 @@ demo: $(STAMP)
 JOBS ?= $(shell $(PYTHON) -c "import os; print(min(2, os.cpu_count() or 1))")
 test: $(STAMP)
 	$(BIN)/ruff check gcs_bezier sitl_mock tests scripts
+	$(BIN)/python -m mypy
 	$(BIN)/python -m pytest -q -n $(JOBS)
 
 # The flights too heavy for the suite's budget (swap50 on both fitted models), alone: about

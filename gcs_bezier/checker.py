@@ -177,6 +177,8 @@ def _branch_and_bound(
         n_split = min(n_live, max_pieces - n_live)
         if n_split <= 0:
             break
+        split: np.ndarray | slice
+        carry: np.ndarray | slice
         if n_split < n_live:  # over the cap: split the most promising pieces, carry the rest
             order = np.argpartition(lo, n_split - 1)
             split, carry = order[:n_split], order[n_split:]
@@ -566,8 +568,10 @@ def _check_structure(
         )
         for label, state, got in ends:
             want = (state.position, state.velocity, state.acceleration)
-            for name, x, y in zip(("position", "velocity", "acceleration"), got, want, strict=True):
-                y = _vec(y)
+            for name, x, raw in zip(
+                ("position", "velocity", "acceleration"), got, want, strict=True
+            ):
+                y = _vec(raw)
                 if y.shape != x.shape:
                     problems.append(
                         f"drone {tr.id}: mission {label} {name} has {y.size} numbers, "
@@ -722,6 +726,7 @@ def _check_geofence(
 ) -> None:
     """Exact extent of every drone's position per axis against the geofence box."""
     fence = mission.geofence
+    assert fence is not None  # called only with a geofence
     dims = int(mission.dims)
     lo, hi = _vec(fence.min), _vec(fence.max)
     if lo.size != dims or hi.size != dims:
@@ -865,8 +870,8 @@ def check_plan(
 
     # --- velocity and acceleration bounds (eq. 20-22) ------------------------------------------
     limits = mission.limits
-    for quantity, order, lim in (("velocity", 1, limits.v_max), ("acceleration", 2, limits.a_max)):
-        lim = _vec(lim)
+    for quantity, order, raw in (("velocity", 1, limits.v_max), ("acceleration", 2, limits.a_max)):
+        lim = _vec(raw)
         if lim.size != dims:
             problems.append(f"limits: {quantity} limit has {lim.size} numbers, need {dims}")
             continue

@@ -105,6 +105,8 @@ def number_problem(value: Any, low: float, high: float, unit: str = "") -> str:
     try:
         x = float(value)
     except OverflowError:
+        # only an int overflows float()
+        assert isinstance(value, int)
         digits = int(abs(value).bit_length() * math.log10(2)) + 1
         return f"number too large (got an integer of about {digits} digits)"
     if not math.isfinite(x):

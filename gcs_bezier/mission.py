@@ -16,7 +16,7 @@ import math
 import os
 import re
 from collections.abc import Sequence
-from typing import Annotated, Any, ClassVar, Literal
+from typing import Annotated, Any, ClassVar, Literal, TypeAlias
 
 import numpy as np
 import yaml
@@ -33,6 +33,7 @@ from pydantic import (
     field_validator,
     model_validator,
 )
+from pydantic_core import ErrorDetails
 
 from . import limits as lim
 
@@ -120,24 +121,33 @@ Int = Annotated[int, Strict(), BeforeValidator(_from_numpy)]
 Vec = Annotated[tuple[Num, ...], BeforeValidator(_from_numpy)]
 
 
-def _bounded(low: float, high: float, *, gt: bool = False) -> Any:
-    """A strict finite number within ``[low, high]`` (``(low, high]`` with ``gt``)."""
-    bound = Field(gt=low, le=high) if gt else Field(ge=low, le=high)
-    return Annotated[float, Strict(), bound, BeforeValidator(_from_numpy)]
-
-
-def _vector(low: float, high: float, *, gt: bool = False) -> Any:
-    return Annotated[tuple[_bounded(low, high, gt=gt), ...], BeforeValidator(_from_numpy)]
-
-
+# A strict finite number within ``[low, high]`` (``(low, high]`` for Length), and a tuple of
+# them: written out as Annotated aliases so that type checkers see ``float`` and
+# ``tuple[float, ...]``.
 #: a coordinate, a length, a speed, an acceleration, a time: within physical ranges
-Coord = _bounded(-lim.MAX_POSITION, lim.MAX_POSITION)
-Length = _bounded(0.0, lim.MAX_POSITION, gt=True)
-Margin = _bounded(0.0, lim.MAX_POSITION)
-Time = _bounded(0.0, lim.MAX_DURATION)
-CoordVec = _vector(-lim.MAX_POSITION, lim.MAX_POSITION)
-StateVec = _vector(-lim.MAX_STATE, lim.MAX_STATE)
-Altitude = _bounded(-1e5, 1e5)
+Coord: TypeAlias = Annotated[
+    float,
+    Strict(),
+    Field(ge=-lim.MAX_POSITION, le=lim.MAX_POSITION),
+    BeforeValidator(_from_numpy),
+]
+Length: TypeAlias = Annotated[
+    float, Strict(), Field(gt=0.0, le=lim.MAX_POSITION), BeforeValidator(_from_numpy)
+]
+Margin: TypeAlias = Annotated[
+    float, Strict(), Field(ge=0.0, le=lim.MAX_POSITION), BeforeValidator(_from_numpy)
+]
+Time: TypeAlias = Annotated[
+    float, Strict(), Field(ge=0.0, le=lim.MAX_DURATION), BeforeValidator(_from_numpy)
+]
+_StateNum: TypeAlias = Annotated[
+    float, Strict(), Field(ge=-lim.MAX_STATE, le=lim.MAX_STATE), BeforeValidator(_from_numpy)
+]
+CoordVec: TypeAlias = Annotated[tuple[Coord, ...], BeforeValidator(_from_numpy)]
+StateVec: TypeAlias = Annotated[tuple[_StateNum, ...], BeforeValidator(_from_numpy)]
+Altitude: TypeAlias = Annotated[
+    float, Strict(), Field(ge=-1e5, le=1e5), BeforeValidator(_from_numpy)
+]
 
 
 def _nonempty_id(value: str) -> str:
@@ -774,7 +784,7 @@ def _looks_like_number(text: str) -> bool:
     return True
 
 
-def _message(err: dict[str, Any]) -> str:
+def _message(err: ErrorDetails) -> str:
     """One readable message (without the path) for a pydantic error."""
     kind = err["type"]
     ctx = err.get("ctx") or {}
@@ -954,13 +964,13 @@ def _size_problem(data: dict[str, Any]) -> str:
         value = data.get(key)
         return len(value) if isinstance(value, list) else 0
 
-    planner = data.get("planner") if isinstance(data.get("planner"), dict) else {}
+    planner: dict[str, Any] = data["planner"] if isinstance(data.get("planner"), dict) else {}
 
     def setting(key: str, default: int, high: int) -> int:
         value = planner.get(key)
         return value if type(value) is int and 1 <= value <= high else default
 
-    dims = data.get("dims") if data.get("dims") in (2, 3) else 3
+    dims = data["dims"] if data.get("dims") in (2, 3) else 3
     degree = setting("degree", 8, MAX_DEGREE)
     segments = setting("segments", 1, MAX_SEGMENTS)
     problem = lim.size_problem(count("drones"), count("obstacles"), dims, degree, segments)

@@ -246,7 +246,7 @@ class Plan:
             raise bad("drones must be a non-empty list")
         if len(drones) > lim.MAX_PLAN_DRONES:
             raise bad(f"drones: more than {lim.MAX_PLAN_DRONES} drones")
-        trajectories = []
+        trajectories: list[Trajectory] = []
         for i, d in enumerate(drones):
             did = d.get("id", f"#{i}") if isinstance(d, dict) else f"#{i}"
             if not isinstance(did, str):

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from matplotlib import colormaps
@@ -101,10 +101,12 @@ def _colours(n: int) -> list[tuple[float, float, float, float]]:
     return [tuple(c) for c in cmap(xs)]
 
 
-def _lines(ax: Axes, x: np.ndarray, y: np.ndarray, colours: list, **kw: object) -> None:
+def _lines(ax: Axes, x: np.ndarray, y: np.ndarray, colours: list, **kw: Any) -> None:
     """One line per row of ``x`` / ``y`` ``(D, T)`` in a single collection."""
     x = np.broadcast_to(x, y.shape)
-    ax.add_collection(LineCollection(np.stack([x, y], axis=-1), colors=colours, **kw))
+    segments = np.stack([x, y], axis=-1)
+    # matplotlib's stubs want a Sequence; its docs accept a (D, T, 2) array too
+    ax.add_collection(LineCollection(segments, colors=colours, **kw))  # type: ignore[arg-type]
     ax.autoscale_view()
 
 
@@ -230,14 +232,14 @@ def _top_view(
     for i in range(n):
         v = s.vel[i, k, 1::-1] if s.vel.shape[-1] >= 2 else None
         speed = float(np.linalg.norm(v)) if v is not None else 0.0
-        if speed < 1e-9:
+        if v is None or speed < 1e-9:
             continue
         tail = np.array([east[i, k], north[i, k]])
         head = tail + v / speed * 0.04 * span
         ax.annotate(
             "",
-            xy=head,
-            xytext=tail,
+            xy=(head[0], head[1]),
+            xytext=(tail[0], tail[1]),
             zorder=4,
             arrowprops={
                 "arrowstyle": "-|>",
@@ -434,7 +436,7 @@ def plot_plan(
     _top_view(fig.add_subplot(gs[:, 0]), plan, mission, s, colours, closest, closest_ob)
 
     axes: dict[str, Axes] = {}
-    first = None
+    first: Axes | None = None
     for row, name in enumerate(panels):
         ax = fig.add_subplot(gs[row, 1], sharex=first)
         first = first or ax
@@ -504,6 +506,7 @@ def plot_plan(
     ax.set_ylim(0.0, max(float(vmax.max()), float(vabs.max())) * 1.12)
     ax.set_ylabel("max |v| over\ndrones [m/s]", fontsize=8)
     ax.legend(fontsize=7, loc="best", ncols=2)
+    assert first is not None  # there is always a panel
     first.set_xlim(0.0, float(s.t[-1]) if s.t[-1] > 0 else 1.0)
 
     if report is None:

@@ -311,7 +311,7 @@ def _measured_times(rows: list[dict[str, Any]], drone: str, rate: float) -> np.n
     TIMESYNC). The receipt time for a message without ``time_boot_ms``."""
     origin = next((r.get("monotonic_origin") for r in rows if r["kind"] == "log"), None)
     state = TelemetryState(rate)
-    out = []
+    out: list[float | None] = []  # None (nan): no plausible position yet
     for r in rows:
         if r["kind"] != "telemetry" or r.get("drone") != drone:
             continue

@@ -446,6 +446,7 @@ class SetpointStream:
         one tick of motion after :meth:`freeze_all`, but after a single :meth:`freeze` the
         clock ran on and the drone would jump to where the plan is now (replan instead).
         """
+        t_next: float | None
         if self._paused_at is not None:
             t_next = self._paused_at + self.period * self.time_scale
         elif self._epoch is None:

@@ -34,7 +34,7 @@ import os
 import struct
 import time
 from collections.abc import Callable, Mapping, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypeAlias
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -45,6 +45,9 @@ from .flavor import SAFETY_ARMED, Flavor, ModeSpec, mode_spec
 from .peer import DuplicatePeer
 from .telemetry import DATA_STREAMS, DEFAULT_RATES, REQUEST_ONCE, TelemetryState
 from .url import LinkURL
+
+if TYPE_CHECKING:
+    import numpy as np
 
 __all__ = [
     "DroneLink",
@@ -67,7 +70,8 @@ FORCE_MAGIC = 21196  # COMPONENT_ARM_DISARM param2: force (PX4 and ArduPilot)
 ORIGIN_RETRY = 1.0  # s between REQUEST_MESSAGE for a missing origin in wait_ready
 STATUSTEXT_WAIT = 0.2  # s to wait for the STATUSTEXT that explains a refused command
 
-Vec3 = Sequence[float]
+#: three numbers: a sequence or a numpy array (the flight streams arrays)
+Vec3: TypeAlias = "Sequence[float] | np.ndarray"
 
 
 _INT_PARAM_TYPES = {

@@ -70,7 +70,9 @@ def make_library(
         )
     if kind != "adaptive":
         raise ValueError(f"unknown constraint strategy {kind!r}")
-    mats, ivals, level_ids = [], [], []
+    mats: list[np.ndarray] = []
+    ivals: list[tuple[float, float]] = []
+    level_ids: list[np.ndarray] = []
     for level in range(max_level + 1):
         cnt = 2**level
         level_ids.append(np.arange(len(mats), len(mats) + cnt))

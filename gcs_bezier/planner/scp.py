@@ -92,6 +92,7 @@ class FleetProblem:
         1 velocity, 2 acceleration."""
         libs = {1: self.velocity_lib, 2: self.acceleration_lib}
         if self.has_fence:
+            assert self.fence_lib is not None  # set with the geofence
             libs = {0: self.fence_lib, **libs}
         return libs
 
@@ -400,6 +401,7 @@ class FleetQP:
         position (``m = 0``, asymmetric). ``planned``: with the planner's margins."""
         p = self.p
         if order == 0:
+            assert p.fence_min is not None and p.fence_max is not None  # order 0: a geofence
             lo, up = self._fence_box(duration) if planned else (p.fence_min, p.fence_max)
             return (lo[drone, axis], up[drone, axis]) if planned else (lo[axis], up[axis])
         h = duration / p.basis.segments
@@ -414,6 +416,7 @@ class FleetQP:
         them, set by the velocity and acceleration), so that a start on a wall stays feasible;
         those may touch a wall (a fixed point outside the box leaves no plan)."""
         p = self.p
+        assert p.fence_min is not None and p.fence_max is not None  # only with a geofence
         cps0 = self._constant_points(duration)  # fixed points: F b_h only
         fixed = np.concatenate([cps0[:, 0, :3], cps0[:, -1, -3:]], axis=1)  # (N, 6, d)
         # eps: room for rounding on rows that are constant (pieces made of fixed points only)
@@ -628,6 +631,7 @@ class FleetQP:
     def state(self) -> tuple:
         """The iterate and its separation items, to go back to after a failed attempt."""
         it = self.items
+        assert self.z is not None  # saved after a solve
         return (
             self.z.copy(),
             it.item_base.copy(),

@@ -161,10 +161,13 @@ def vehicle_fence(
     if ceiling is not None and ceiling <= 0:
         raise GeofenceUnusable(f"the geofence ceiling is {-ceiling:.1f} m below home")
     params, notes = _params(flavor, action, ceiling, floor, margin)
-    box = (local[:, 0].min(), local[:, 0].max(), local[:, 1].min(), local[:, 1].max())
-    return VehicleFence(
-        items, params, latlon, tuple(float(x) for x in box), ceiling, floor, tuple(notes)
+    box = (
+        float(local[:, 0].min()),
+        float(local[:, 0].max()),
+        float(local[:, 1].min()),
+        float(local[:, 1].max()),
     )
+    return VehicleFence(items, params, latlon, box, ceiling, floor, tuple(notes))
 
 
 def _inside(poly: np.ndarray, p: np.ndarray) -> bool:

@@ -67,8 +67,9 @@ async def confirm_all(
         return [ctx.abort_reason]
     gathered = asyncio.gather(*(one(a) for a in ctx.agents))
     stop = asyncio.ensure_future(ctx.abort.wait())
+    either: set[asyncio.Future[Any]] = {gathered, stop}
     try:
-        await asyncio.wait({gathered, stop}, return_when=asyncio.FIRST_COMPLETED)
+        await asyncio.wait(either, return_when=asyncio.FIRST_COMPLETED)
     finally:
         stop.cancel()
     if not gathered.done():  # an abort (Ctrl-C): no drone waits for its confirmation longer

@@ -335,6 +335,7 @@ class FlightService:
         ctx = self.ctx
         assert ctx.plan is not None
         cfg = ctx.config
+        assert cfg.rate_hz is not None  # the config is resolved against the mission
         wall_rate = min(MAX_RATE_HZ, max(1.0, cfg.rate_hz * cfg.speed_factor))
         ctx.stream = SetpointStream(
             ctx.plan,

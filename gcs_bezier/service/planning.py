@@ -28,7 +28,13 @@ async def plan_flight(ctx: FlightContext, airborne: bool = False) -> None:
     ones."""
     cfg, m = ctx.config, ctx.mission
     measured = _measured(ctx)
-    local_down = np.array([a.link.state.position[2] for a in ctx.agents], dtype=float)
+    downs: list[float] = []
+    for a in ctx.agents:
+        position = a.link.state.position
+        assert position is not None  # connected: every drone has sent its position
+        downs.append(position[2])
+    local_down = np.array(downs, dtype=float)
+    assert cfg.takeoff_altitude is not None  # the config is resolved against the mission
     climb = np.maximum(0.0, cfg.takeoff_altitude + local_down)  # m to climb, per drone
     if airborne:
         climb[:] = 0.0

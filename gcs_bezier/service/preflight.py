@@ -8,6 +8,7 @@ from __future__ import annotations
 import asyncio
 import itertools
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -87,6 +88,7 @@ async def connect(
     LOCAL_POSITION_NED where it arrives; ``on_open`` each drone whose link just opened."""
     cfg = ctx.config
     for i, d in enumerate(ctx.mission.drones):
+        assert d.link is not None  # validated: every drone has a link URL
         try:
             link = DroneLink(
                 d.link,
@@ -101,10 +103,16 @@ async def connect(
         except LinkError as exc:
             raise FlightError(EXIT_USAGE, f"{d.id}: {exc}") from None
         agent = DroneAgent(i, d, link, ctx.say, ctx.log)
-        link.conn.add_handler(lambda m, drone=d.id: ctx.log.telemetry(drone, m))
-        link.conn.add_handler(
-            lambda m, a=agent: on_position(a) if m.get_msgId() == POSITION_MSG_ID else None
-        )
+
+        def on_telemetry(m: Any, drone: str = d.id) -> None:
+            ctx.log.telemetry(drone, m)
+
+        def on_message(m: Any, a: DroneAgent = agent) -> None:
+            if m.get_msgId() == POSITION_MSG_ID:
+                on_position(a)
+
+        link.conn.add_handler(on_telemetry)
+        link.conn.add_handler(on_message)
         ctx.add_agent(agent)
     for a in ctx.agents:
         try:
@@ -177,8 +185,10 @@ def _warn_shared_radios(ctx: FlightContext) -> None:
     for a in ctx.agents:
         counts[a.link.url] = counts.get(a.link.url, 0) + 1
     signed = ctx.config.signing_key is not None
+    rate_hz = ctx.config.rate_hz
+    assert rate_hz is not None  # the config is resolved against the mission
     for url, n in counts.items():
-        why = radio_warning(url, n, ctx.config.rate_hz, signed)
+        why = radio_warning(url, n, rate_hz, signed)
         if why:
             ctx.say(f"warning: {why}")
             ctx.log.write("warning", None, text=why)

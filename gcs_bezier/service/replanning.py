@@ -245,9 +245,10 @@ class Replanner:
 
     async def _kept(
         self, names: str, head: str, now: float, t_switch: float, mission_plan: Plan
-    ) -> bool:
+    ) -> bool | None:
         """Whether the plan flown stays certified against the world known ``now`` from
-        ``t_switch`` on (then it is kept, and said); times the exact check either way."""
+        ``t_switch`` on (then it is kept, and said); times the exact check either way. None:
+        the worker died (not kept)."""
         ctx, started = self.ctx, time.monotonic()
         e = ctx.tracking_tolerance
         kept = await self._job(

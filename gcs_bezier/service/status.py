@@ -38,7 +38,17 @@ __all__ = [
     "wide_width",
 ]
 
-_WIDE_HEADERS = ("drone", "link", "mode", "armed", "stage", "x m", "y m", "z m", "track err m")
+_WIDE_HEADERS: tuple[str, ...] = (
+    "drone",
+    "link",
+    "mode",
+    "armed",
+    "stage",
+    "x m",
+    "y m",
+    "z m",
+    "track err m",
+)
 _WIDE_HEADERS += ("rate Hz",)
 
 _DASH = "-"

@@ -11,6 +11,8 @@ passed through the exact checker. They plan at a fixed ``planner.duration`` only
 
 from __future__ import annotations
 
+from types import ModuleType
+
 from ...mission import Mission
 from ..fleet import PlanResult
 
@@ -22,6 +24,7 @@ def plan_baseline(
 ) -> PlanResult:
     """Plan ``mission`` with the baseline its ``planner.method`` names."""
     kind = mission.planner.method_kind
+    module: ModuleType
     if kind == "nlp":
         from . import nlp as module
     elif kind == "grid":

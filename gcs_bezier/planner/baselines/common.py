@@ -330,6 +330,7 @@ class LinearRows:
         n = p.n_drones
         if self.order == 0:
             # the walls moved in by the QP's margin, never past a drone's fixed points
+            assert p.fence_min is not None and p.fence_max is not None  # order 0: a geofence
             cps0 = setup.fixed_points
             fixed = np.concatenate([cps0[:, 0, :3], cps0[:, -1, -3:]], axis=1)  # (N, 6, d)
             lo = np.minimum(p.fence_min + p.fence_margin, fixed.min(axis=1) - 1e-9)

@@ -66,7 +66,9 @@ def plan(
     setup = common.prepare(mission, constraints, tracking_tolerance)
     if isinstance(setup, PlanResult):
         return setup
-    dt = float(mission.planner.method_dt)
+    method_dt = mission.planner.method_dt
+    assert method_dt is not None  # grid:DT and ipopt[:DT] always have one
+    dt = float(method_dt)
     quad, linear = separation_rows(setup, dt), bound_rows(setup, dt)
     z, info = common.solve_slsqp(setup, quad, linear, MAX_ITERATIONS)
     info["sample_period_s"] = dt

@@ -36,7 +36,9 @@ def plan(
     setup = common.prepare(mission, constraints, tracking_tolerance)
     if isinstance(setup, PlanResult):
         return setup
-    dt = float(mission.planner.method_dt)
+    method_dt = mission.planner.method_dt
+    assert method_dt is not None  # grid:DT and ipopt[:DT] always have one
+    dt = float(method_dt)
     n, d, nz = setup.shape
     z = ca.SX.sym("z", setup.n_var)
     cols = ca.reshape(z, nz, n * d)  # column i d + a: the free points of drone i, axis a
@@ -54,7 +56,7 @@ def plan(
     for a, b, pair, mask, req in zip(
         pairs.a, pairs.b, pairs.pair, pairs.mask, pairs.required, strict=True
     ):
-        sq = 0
+        sq: ca.SX | int = 0
         for k in np.flatnonzero(mask):
             other = pos[:, b * d + k] if pair else ca.DM(obstacles[b - n, :, k])
             sq = sq + (pos[:, a * d + k] - other) ** 2
