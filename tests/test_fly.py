@@ -10,14 +10,24 @@ from __future__ import annotations
 import asyncio
 import gc
 import math
-from collections.abc import Coroutine
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
+from flights import (
+    FAST,
+    ORIGIN,
+    SPEED,
+    TRACKING_TOLERANCE,
+    config,
+    example_data,
+    fly_cli,
+    run,
+    tracking_bound,
+    when_following,
+    write_mission,
+)
 
-from gcs_bezier import cli
 from gcs_bezier.mission import Mission, parse_mission
 from gcs_bezier.service import (
     EXIT_ABORTED,
@@ -27,61 +37,11 @@ from gcs_bezier.service import (
     EXIT_NOT_READY,
     EXIT_OK,
     EXIT_USAGE,
-    FlightConfig,
     FlightService,
     fly_mission,
     read_log,
 )
 from sitl_mock import MockFleet, free_port_block, min_separation
-
-ROOT = Path(__file__).resolve().parents[1]
-EXAMPLE = ROOT / "examples" / "paper_ex2_five_drones.yaml"
-SPEED = 5.0
-# a 5 m ground grid: drones that take off vertically stand at least R + 2e apart (R 2 m, e <= 1 m)
-FAST = dict(estimate_delay=0.2, spool_up=0.2, spawn="grid:5")
-ORIGIN = (47.397742, 8.545594, 488.0)
-# The mock tracks the setpoints' position + velocity + acceleration closely; what the ground
-# truth may lose against the certified separation R.
-TRACKING_TOLERANCE = 0.1  # m
-
-
-def tracking_bound(mission: Mission, fleet: MockFleet) -> float:
-    """What the service may measure as tracking error: 0.5 m, plus what a drone flies in the
-    sim time of the worst stall of the event loop it shares with the mock (a busy test
-    machine), when its setpoints went stale and the physics caught up on them."""
-    return 0.5 + max(mission.limits.v_max) * SPEED * fleet.worst_lag
-
-
-def run(coro: Coroutine[Any, Any, Any], timeout: float = 40.0) -> Any:
-    """Run a test coroutine with a hard bound on its duration."""
-    return asyncio.run(asyncio.wait_for(coro, timeout))
-
-
-def example_data(port: int, n: int = 5) -> dict[str, Any]:
-    """The five-drone example with links on ``port + i`` and the mock's origin."""
-    data = yaml.safe_load(EXAMPLE.read_text())
-    data["drones"] = data["drones"][:n]
-    data["origin"] = dict(zip(("lat", "lon", "alt"), ORIGIN, strict=True))
-    # sped up 5x on a shared machine, the ground's own latency counts 5x: the PX4 model then
-    # strays up to ~0.95 m (0.3 m on a quiet machine), so the tests budget e = 1.0 m
-    data["limits"]["tracking_tolerance"] = 1.0
-    for i, d in enumerate(data["drones"]):
-        d["link"] = f"udpin://127.0.0.1:{port + i}"
-        d["system_id"] = i + 1
-    return data
-
-
-def write_mission(tmp_path: Path, data: dict[str, Any]) -> Path:
-    path = tmp_path / "mission.yaml"
-    path.write_text(yaml.safe_dump(data))
-    return path
-
-
-def config(speed_factor: float = SPEED, **kw: Any) -> FlightConfig:
-    # the example asks for more than PX4's and ArduCopter's default limits (preflight refuses
-    # it as it stands): the flight tests plan within them
-    kw.setdefault("clamp_limits", True)
-    return FlightConfig(speed_factor=speed_factor, connect_timeout=5.0, **kw)
 
 
 def test_five_drones_flown_to_completion(tmp_path: Path) -> None:
@@ -166,12 +126,6 @@ def test_land_on_arrival_two_drones() -> None:
     run(main())
 
 
-def _fly_cli(args: list[str]) -> int:
-    return cli.main(
-        ["fly", *args, "--speed-factor", str(SPEED), "--connect-timeout", "3", "--clamp-limits"]
-    )
-
-
 def test_infeasible_mission_nothing_armed(tmp_path: Path, capsys: Any) -> None:
     """Goals closer than R: no certified plan, exit 1, the reason printed, nothing armed."""
 
@@ -184,7 +138,7 @@ def test_infeasible_mission_nothing_armed(tmp_path: Path, capsys: Any) -> None:
         ]
         path = write_mission(tmp_path, data)
         async with MockFleet(n, speed_factor=SPEED, base_port=port, origin=ORIGIN, **FAST) as fleet:
-            status = await asyncio.to_thread(_fly_cli, [str(path)])
+            status = await asyncio.to_thread(fly_cli, [str(path)])
             assert all(not v.armed for v in fleet.vehicles)
             assert all(fleet.stats(i).get("setpoints", 0) == 0 for i in range(n))
         return status
@@ -201,7 +155,7 @@ def test_missing_drone_clear_error_nothing_armed(tmp_path: Path, capsys: Any) ->
         port = free_port_block(3)
         path = write_mission(tmp_path, example_data(port, 3))
         async with MockFleet(2, speed_factor=SPEED, base_port=port, origin=ORIGIN, **FAST) as fleet:
-            status = await asyncio.to_thread(_fly_cli, [str(path)])
+            status = await asyncio.to_thread(fly_cli, [str(path)])
             assert all(not v.armed for v in fleet.vehicles)
         return status
 
@@ -225,7 +179,7 @@ def test_dry_run_plans_and_arms_nothing(tmp_path: Path, capsys: Any) -> None:
         path = write_mission(tmp_path, example_data(port, n))
         async with MockFleet(n, speed_factor=SPEED, base_port=port, origin=ORIGIN, **FAST) as fleet:
             status = await asyncio.to_thread(
-                _fly_cli, [str(path), "--dry-run", "--log", str(tmp_path / "log")]
+                fly_cli, [str(path), "--dry-run", "--log", str(tmp_path / "log")]
             )
             assert all(not v.armed for v in fleet.vehicles)
             assert all(fleet.stats(i).get("setpoints", 0) == 0 for i in range(n))
@@ -241,7 +195,7 @@ def test_dry_run_plans_and_arms_nothing(tmp_path: Path, capsys: Any) -> None:
 def test_mission_without_origin_refused(tmp_path: Path, capsys: Any) -> None:
     data = example_data(free_port_block(1), 1)
     del data["origin"]
-    status = _fly_cli([str(write_mission(tmp_path, data))])
+    status = fly_cli([str(write_mission(tmp_path, data))])
     assert status == EXIT_USAGE
     assert "has no origin" in capsys.readouterr().err
 
@@ -268,7 +222,7 @@ def test_drone_origin_too_far_refused() -> None:
 def test_unknown_link_scheme_is_bad_input(tmp_path: Path, capsys: Any) -> None:
     data = example_data(free_port_block(1), 1)
     data["drones"][0]["link"] = "carrier-pigeon://127.0.0.1:1"
-    assert _fly_cli([str(write_mission(tmp_path, data))]) == EXIT_USAGE
+    assert fly_cli([str(write_mission(tmp_path, data))]) == EXIT_USAGE
     assert "d1" in capsys.readouterr().err
 
 
@@ -294,22 +248,6 @@ def test_concat_plans_is_continuous() -> None:
         )
 
 
-async def _when_following(service: FlightService, flight: asyncio.Task | None = None) -> None:
-    """Until the mission clock has started and some plan time has passed (an AssertionError
-    with the flight's result if ``flight`` ends before that)."""
-
-    def ended() -> None:
-        if flight is not None and flight.done():
-            raise AssertionError(f"the flight ended before following: {flight.result()}")
-
-    while service.stream is None or service.stream.mission_time() is None:
-        ended()
-        await asyncio.sleep(0.01)
-    while (service.stream.mission_time() or 0.0) < 2.0:
-        ended()
-        await asyncio.sleep(0.01)
-
-
 def test_abort_mid_flight_puts_every_drone_in_hold() -> None:
     """What Ctrl-C / SIGTERM do (request_abort): frozen setpoints, then hold mode, exit 130."""
 
@@ -320,7 +258,7 @@ def test_abort_mid_flight_puts_every_drone_in_hold() -> None:
         async with MockFleet(n, speed_factor=SPEED, base_port=port, origin=ORIGIN, **FAST) as fleet:
             service = FlightService(mission, config(), say=lambda s: None)
             flight = asyncio.create_task(service.run())
-            await _when_following(service)
+            await when_following(service)
             service.request_abort("SIGINT: test", EXIT_INTERRUPTED)
             result = await flight
             assert result.status == EXIT_INTERRUPTED
@@ -341,7 +279,7 @@ def test_link_loss_of_one_drone_others_hold() -> None:
         async with MockFleet(n, speed_factor=SPEED, base_port=port, origin=ORIGIN, **FAST) as fleet:
             service = FlightService(mission, config(link_loss_timeout=1.0), say=lambda s: None)
             flight = asyncio.create_task(service.run())
-            await _when_following(service)
+            await when_following(service)
             fleet.faults(1).outage(fleet.now(), fleet.now() + 120.0)
             result = await flight
             assert result.status == EXIT_ABORTED

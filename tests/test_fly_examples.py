@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 import pytest
 import yaml
-from test_fly import FAST, ORIGIN, config, run
+from flights import FAST, ORIGIN, config, run
 
 from gcs_bezier.mission import parse_mission
 from gcs_bezier.service import EXIT_OK, FlightService

@@ -14,15 +14,18 @@ import math
 from typing import Any
 
 import pytest
-from test_fly import (
+from flights import (
+    ARDUPILOT_SPEED,
     FAST,
     ORIGIN,
     SPEED,
     TRACKING_TOLERANCE,
-    _when_following,
+    ardupilot_fleet,
+    ardupilot_mission,
     config,
     example_data,
     run,
+    when_following,
 )
 
 from gcs_bezier.mission import parse_mission
@@ -88,7 +91,7 @@ def test_link_cut_mid_flight_others_hold_lost_drone_failsafe() -> None:
         async with MockFleet(n, speed_factor=SPEED, base_port=port, origin=ORIGIN, **FAST) as fleet:
             service = FlightService(mission, config(link_loss_timeout=1.0), say=lines.append)
             flight = asyncio.create_task(service.run())
-            await _when_following(service)
+            await when_following(service)
             t_cut = fleet.now()
             fleet.faults(2).outage(t_cut, t_cut + 4.0 * SPEED)  # 4 s wall
             result = await flight
@@ -126,7 +129,7 @@ def test_link_cut_under_loss_and_latency_no_crash() -> None:
         ) as fleet:
             service = FlightService(mission, config(link_loss_timeout=1.0), say=lambda s: None)
             flight = asyncio.create_task(service.run())
-            await _when_following(service, flight)
+            await when_following(service, flight)
             fleet.faults(0).outage(fleet.now(), fleet.now() + 60.0 * SPEED)
             result = await flight
             assert result.status == EXIT_ABORTED
@@ -139,37 +142,6 @@ def test_link_cut_under_loss_and_latency_no_crash() -> None:
 
 # ------------------------------------------------------------------------------ ArduPilot
 # (here rather than in test_fly.py, which another change is editing)
-
-
-def ardupilot_mission(port: int, n: int) -> Any:
-    """The example's first ``n`` drones on ArduPilot-SITL-like TCP links (5760 + 10 i style)."""
-    data = example_data(port, n)
-    for i, d in enumerate(data["drones"]):
-        d["link"] = f"tcp://127.0.0.1:{port + 10 * i}"
-    return parse_mission(data)
-
-
-# a slower speed factor than the PX4 tests: over TCP, with a takeoff and a re-plan in the
-# air, a busy machine's hiccups cost more sim time at 5x
-ARDUPILOT_SPEED = 3.0
-
-
-def ardupilot_fleet(
-    n: int, port: int, speed: float = ARDUPILOT_SPEED, spawn_override: str | None = None
-) -> MockFleet:
-    """``n`` ArduPilot-SITL-like vehicles, TCP servers on ``port + 10 i``, about ORIGIN."""
-    kw: dict[str, Any] = {**FAST}
-    if spawn_override is not None:
-        kw["spawn"] = spawn_override
-    return MockFleet(
-        n,
-        flavor="ardupilot",
-        transport="tcp",
-        speed_factor=speed,
-        base_port=port,
-        origin=ORIGIN,
-        **kw,
-    )
 
 
 @pytest.mark.parametrize("on_arrival", ["hold", "land"])

@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 
 import pytest
-from test_fly import FAST, ORIGIN, SPEED, config, example_data, run
+from flights import FAST, ORIGIN, SPEED, config, example_data, run
 
 from gcs_bezier.mission import parse_mission
 from gcs_bezier.service import EXIT_OK, fly_mission

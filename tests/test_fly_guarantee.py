@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from test_fly import FAST, ORIGIN, SPEED, config, example_data, run
+from flights import FAST, ORIGIN, SPEED, config, example_data, run
 
 from gcs_bezier.mission import parse_mission
 from gcs_bezier.plan import Plan

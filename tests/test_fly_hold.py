@@ -9,8 +9,18 @@ import asyncio
 
 import numpy as np
 import pytest
-from test_fly import FAST, ORIGIN, SPEED, _when_following, config, example_data, run
-from test_fly_faults import ARDUPILOT_SPEED, ardupilot_fleet, ardupilot_mission
+from flights import (
+    ARDUPILOT_SPEED,
+    FAST,
+    ORIGIN,
+    SPEED,
+    ardupilot_fleet,
+    ardupilot_mission,
+    config,
+    example_data,
+    run,
+    when_following,
+)
 
 from gcs_bezier.link import flavor as flavor_mod
 from gcs_bezier.mission import parse_mission
@@ -35,7 +45,7 @@ async def _abort_mid_flight(fleet: MockFleet, mission: object, speed: float) -> 
     rec = fleet.record(rate=50)
     service = FlightService(mission, config(speed_factor=speed), say=lines.append)  # type: ignore[arg-type]
     flight = asyncio.create_task(service.run())
-    await _when_following(service, flight)
+    await when_following(service, flight)
     assert service.stream is not None
     while (service.stream.mission_time() or 0.0) < service.mission_start + 1.0:
         await asyncio.sleep(0.01)

@@ -14,18 +14,24 @@ from typing import Any
 
 import numpy as np
 import pytest
-from pymavlink.dialects.v20 import common as mavlink
-from test_fly import (
+from flights import (
+    ARDUPILOT_SPEED,
     FAST,
     ORIGIN,
     SPEED,
     TRACKING_TOLERANCE,
-    _when_following,
+    ardupilot_fleet,
+    ardupilot_mission,
     config,
     example_data,
+    fly_cli,
     run,
+    slow_failsafe,
     tracking_bound,
+    when_following,
+    write_mission,
 )
+from pymavlink.dialects.v20 import common as mavlink
 
 from gcs_bezier.mission import mission_to_dict, parse_mission
 from gcs_bezier.report import analyse
@@ -62,14 +68,6 @@ def _assert_arrived(
         )
 
 
-def _slow_failsafe(fleet: MockFleet, seconds: float = 3.0) -> None:
-    """COM_OF_LOSS_T longer than the service needs to see a silent link (0.3 s wall = 1.5 sim
-    s at SPEED): the operating rule docs/operations.md gives for real vehicles too, so that the
-    fleet holds before the lost drone's own failsafe stops it."""
-    for v in fleet.vehicles:
-        v.params["COM_OF_LOSS_T"] = seconds
-
-
 def _landed(fleet: MockFleet) -> bool:
     return all(not v.armed and v.landed for v in fleet.vehicles)
 
@@ -80,7 +78,6 @@ def test_link_back_resume_replans_to_the_goals_and_arrives(flavor: str) -> None:
     its failsafe (PX4: COM_OF_LOSS_T, made longer than detection; ArduPilot over TCP:
     GUID_TIMEOUT, 3 s); when it is heard again the fleet is planned from where it hovers to the
     goals, goes back into OFFBOARD / GUIDED and arrives (ground truth), separated throughout."""
-    from test_fly_faults import ARDUPILOT_SPEED, ardupilot_fleet, ardupilot_mission
 
     px4 = flavor == "px4"
 
@@ -98,7 +95,7 @@ def test_link_back_resume_replans_to_the_goals_and_arrives(flavor: str) -> None:
         lines: list[str] = []
         async with fleet_cm as fleet:
             if px4:
-                _slow_failsafe(fleet)
+                slow_failsafe(fleet)
                 # without RC PX4's default loss action (POSCTL) descends and lands, as
                 # recorded; a drone meant to resume must hold: COM_OBL_RC_ACT 5 (Hold)
                 for v in fleet.vehicles:
@@ -109,7 +106,7 @@ def test_link_back_resume_replans_to_the_goals_and_arrives(flavor: str) -> None:
             flight = asyncio.create_task(service.run())
             # cut at the start of the mission's own plan, where the drones are 9 m apart: the
             # fleet holds ~1.5 sim s after the cut (see docs/operations.md) without closing in
-            await _when_following(service)
+            await when_following(service)
             while (service.stream.mission_time() or 0.0) < service.mission_start + 0.3:
                 await asyncio.sleep(0.01)
             t_cut = fleet.now()
@@ -136,10 +133,10 @@ def test_link_back_land_lands_the_fleet() -> None:
         port = free_port_block(n)
         mission = parse_mission({**example_data(port, n), "on_link_return": "land"})
         async with MockFleet(n, speed_factor=SPEED, base_port=port, origin=ORIGIN, **FAST) as fleet:
-            _slow_failsafe(fleet)
+            slow_failsafe(fleet)
             service = FlightService(mission, config(link_loss_timeout=1.0), say=lambda s: None)
             flight = asyncio.create_task(service.run())
-            await _when_following(service)
+            await when_following(service)
             fleet.faults(2).outage(fleet.now(), fleet.now() + 3.0 * SPEED)
             result = await flight
             assert result.status == EXIT_ABORTED
@@ -160,7 +157,7 @@ def test_on_abort_land_after_an_operator_stop() -> None:
         async with MockFleet(n, speed_factor=SPEED, base_port=port, origin=ORIGIN, **FAST) as fleet:
             service = FlightService(mission, config(), say=lambda s: None)
             flight = asyncio.create_task(service.run())
-            await _when_following(service)
+            await when_following(service)
             service.request_abort("SIGINT: test", EXIT_INTERRUPTED)
             result = await flight
             assert result.status == EXIT_INTERRUPTED
@@ -260,7 +257,6 @@ def test_geofence_floor_above_the_ground(flavor: str) -> None:
     """A fence whose floor is 1 m above the ground the drones stand on: they are below it
     until airborne, which is no breach; the flight completes and, once above the floor,
     every ground-truth sample stays inside."""
-    from test_fly_faults import ARDUPILOT_SPEED, ardupilot_fleet, ardupilot_mission
 
     px4 = flavor == "px4"
 
@@ -307,7 +303,7 @@ def test_drone_leaving_offboard_by_itself_holds_the_others() -> None:
         async with MockFleet(n, speed_factor=SPEED, base_port=port, origin=ORIGIN, **FAST) as fleet:
             service = FlightService(mission, config(), say=lines.append)
             flight = asyncio.create_task(service.run())
-            await _when_following(service)
+            await when_following(service)
             auto, loiter = 4, 3  # PX4 AUTO.LOITER: main mode 4, sub mode 3 (param2, param3)
             cmd = mavlink.MAVLink_command_long_message(
                 2, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, auto, loiter, 0, 0, 0, 0
@@ -426,7 +422,6 @@ def test_ctrl_c_while_arming_disarms_everything_and_exits_130(flavor: str) -> No
     """SIGINT the moment the first vehicle has armed, before the service has confirmed the
     others: no confirmation is waited for, every vehicle is disarmed on the ground (even one
     whose arm had not been reported yet), exit 130; nothing ever leaves the ground."""
-    from test_fly_faults import ARDUPILOT_SPEED, ardupilot_fleet, ardupilot_mission
 
     px4 = flavor == "px4"
 
@@ -504,23 +499,21 @@ def test_cli_port_in_use_and_bad_signing_key_file(tmp_path: Path, capsys: Any) -
     a signing key file that cannot be read, or --allow-unsigned without a key: exit 2."""
     import socket
 
-    from test_fly import _fly_cli, write_mission
-
     port = free_port_block(1)
     data = example_data(port, 1)
     path = write_mission(tmp_path, data)
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as holder:
         holder.bind(("127.0.0.1", port))
-        assert _fly_cli([str(path), "--connect-timeout", "1"]) == EXIT_NOT_READY
+        assert fly_cli([str(path), "--connect-timeout", "1"]) == EXIT_NOT_READY
     err = capsys.readouterr().err
     assert "d1" in err and "in use" in err and "Traceback" not in err
 
-    assert _fly_cli([str(path), "--signing-key-file", str(tmp_path / "nope.key")]) == 2
+    assert fly_cli([str(path), "--signing-key-file", str(tmp_path / "nope.key")]) == 2
     assert "cannot read" in capsys.readouterr().err
-    assert _fly_cli([str(path), "--allow-unsigned"]) == 2
+    assert fly_cli([str(path), "--allow-unsigned"]) == 2
     assert "needs a signing key" in capsys.readouterr().err
     signed = write_mission(tmp_path, {**data, "signing": {"key_file": "missing.key"}})
-    assert _fly_cli([str(signed)]) == 2
+    assert fly_cli([str(signed)]) == 2
     assert "signing.key_file" in capsys.readouterr().err
 
 
@@ -566,9 +559,9 @@ def test_a_stalled_ground_loop_is_not_a_lost_link(tmp_path: Path) -> None:
             service = FlightService(mission, cfg, say=lines.append)
             # 0.4 s wall is 2 sim s: longer than PX4's offboard loss (COM_OF_LOSS_T 1 s), as a
             # stall would not be at real speed; the operating rule for real vehicles applies
-            _slow_failsafe(fleet)
+            slow_failsafe(fleet)
             flight = asyncio.create_task(service.run())
-            await _when_following(service)
+            await when_following(service)
             loop = asyncio.get_running_loop()
             # 1.5 s apart: each stall's backlog is read before the next one (two in a row
             # make the positions read late for over a second, which is an overload)
@@ -599,8 +592,6 @@ def test_ctrl_c_while_connecting_exits_130_at_once(tmp_path: Path) -> None:
     import subprocess
     import sys
     import time
-
-    from test_fly import write_mission
 
     port = free_port_block(2)
     path = write_mission(tmp_path, example_data(port, 2))

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from test_fly import FAST, ORIGIN, SPEED, config, example_data, run
+from flights import FAST, ORIGIN, SPEED, config, example_data, run
 
 from gcs_bezier.checker import check_plan
 from gcs_bezier.mission import parse_mission
@@ -97,7 +97,7 @@ def test_no_certified_replan_holds_the_fleet(tmp_path: Path, flavor: str) -> Non
     brakes on a certified braking plan (logged, said), stops short of the sphere, R apart, and
     then holds there (exit 4: an abort, not an arrival; the reason says so); on both fitted
     vehicle models, each held in its own hold mode."""
-    from test_fly_faults import ARDUPILOT_SPEED, ardupilot_fleet
+    from flights import ARDUPILOT_SPEED, ardupilot_fleet
 
     async def main() -> None:
         n = 3

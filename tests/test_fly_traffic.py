@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from test_fly import FAST, ORIGIN, config, run
+from flights import FAST, ORIGIN, config, run
 
 from gcs_bezier.checker import check_plan
 from gcs_bezier.mission import parse_mission

@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 import pytest
-from test_link import FAST
+from mock_ground import IDEAL_FAST
 
 from gcs_bezier.frames import (
     ARDUPILOT_M_PER_DEG,
@@ -71,7 +71,7 @@ def test_ardupilot_vehicles_500_m_apart_separation_agrees_with_truth() -> None:
         spawn = [(0.0, 0.0), (0.0, 500.0)]
         async with MockFleet(
             2, flavor="ardupilot", transport="tcp", base_port=port, origin=ORIGIN,
-            spawn=spawn, speed_factor=5, **FAST,
+            spawn=spawn, speed_factor=5, **IDEAL_FAST,
         ) as fleet:  # fmt: skip
             fleet.vehicles[0].physics.reset((10.0, 240.0, -5.0))
             fleet.vehicles[1].physics.reset((12.0, -245.0, -5.0))

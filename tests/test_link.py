@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from mock_ground import IDEAL_FAST
 from pymavlink.dialects.v20 import common as mavlink
 
 from gcs_bezier.link import (
@@ -34,7 +35,6 @@ from sitl_mock import MockFleet, free_port_block
 
 M = mavlink
 ROOT = Path(__file__).resolve().parents[1]
-FAST = dict(estimate_delay=0.2, spool_up=0.2, model="ideal")
 KEY = bytes(range(32))
 OTHER_KEY = bytes(range(1, 33))
 
@@ -262,7 +262,7 @@ def test_serial_never_sends_half_a_frame() -> None:
 def test_px4_ready_offboard_arm_needs_stream_then_climbs() -> None:
     async def main() -> None:
         port = free_port_block(1)
-        async with MockFleet(1, speed_factor=10, base_port=port, **FAST) as fleet:
+        async with MockFleet(1, speed_factor=10, base_port=port, **IDEAL_FAST) as fleet:
             ap = fleet.vehicles[0]
             async with DroneLink(f"udpin://127.0.0.1:{port}") as link:
                 await link.wait_ready(5)
@@ -317,7 +317,7 @@ def test_px4_ready_offboard_arm_needs_stream_then_climbs() -> None:
 def test_px4_flying_offboard_switch_without_stream_is_not_confirmed() -> None:
     async def main() -> None:
         port = free_port_block(1)
-        async with MockFleet(1, speed_factor=10, base_port=port, **FAST):
+        async with MockFleet(1, speed_factor=10, base_port=port, **IDEAL_FAST):
             async with DroneLink(f"udpin://127.0.0.1:{port}", confirm_timeout=1.0) as link:
                 await link.wait_ready(5)
                 assert (await link.arm()).ok  # in AUTO.LOITER: no stream needed
@@ -341,7 +341,7 @@ def test_ardupilot_tcp_silent_until_asked_then_guided_takeoff() -> None:
     async def main() -> None:
         port = free_port_block(2, 10)
         fleet = MockFleet(2, flavor="ardupilot", transport="tcp", base_port=port,
-                          speed_factor=10, **FAST)  # fmt: skip
+                          speed_factor=10, **IDEAL_FAST)  # fmt: skip
         async with fleet:
             a = DroneLink(f"tcp://127.0.0.1:{port}", auto_rates=False)
             b = DroneLink(f"tcp://127.0.0.1:{port + 10}", auto_rates=False)
@@ -402,7 +402,7 @@ def test_first_autopilot_heard_wins_other_senders_ignored() -> None:
                 await asyncio.sleep(0.1)
                 assert link.system_id is None and link.stats["unlocked"] == 2
 
-                async with MockFleet(1, speed_factor=10, base_port=port, **FAST) as fleet:
+                async with MockFleet(1, speed_factor=10, base_port=port, **IDEAL_FAST) as fleet:
                     await link.wait_ready(5)
                     assert link.system_id == 1
                     armed_hb = M.MAVLink_heartbeat_message(
@@ -432,7 +432,7 @@ def test_first_autopilot_heard_wins_other_senders_ignored() -> None:
 def test_configured_system_id_ignores_the_others() -> None:
     async def main() -> None:
         port = free_port_block(2)
-        async with MockFleet(2, speed_factor=10, base_port=port, **FAST):
+        async with MockFleet(2, speed_factor=10, base_port=port, **IDEAL_FAST):
             async with DroneLink(f"udpin://127.0.0.1:{port}", system_id=2) as wrong, \
                     DroneLink(f"udpin://127.0.0.1:{port + 1}", system_id=2) as right:  # fmt: skip
                 await right.wait_ready(5)
@@ -447,7 +447,7 @@ def test_configured_system_id_ignores_the_others() -> None:
 def test_commands_retry_through_loss_and_time_out_in_an_outage() -> None:
     async def main() -> None:
         port = free_port_block(1)
-        async with MockFleet(1, speed_factor=10, base_port=port, **FAST) as fleet:
+        async with MockFleet(1, speed_factor=10, base_port=port, **IDEAL_FAST) as fleet:
             # auto_rates off: no background request shares the counters (PX4 streams anyway)
             async with DroneLink(f"udpin://127.0.0.1:{port}", auto_rates=False) as link:
                 await link.wait_ready(5)
@@ -562,7 +562,7 @@ def test_signed_ground_flies_the_mock_only_when_unsigned_replies_are_allowed() -
     # signing ground station unless allow_unsigned, and our signed commands still work on it.
     async def main() -> None:
         port = free_port_block(2)
-        async with MockFleet(2, speed_factor=10, base_port=port, **FAST) as fleet:
+        async with MockFleet(2, speed_factor=10, base_port=port, **IDEAL_FAST) as fleet:
             strict = DroneLink(f"udpin://127.0.0.1:{port}", signing_key=KEY)
             lax = DroneLink(f"udpin://127.0.0.1:{port + 1}", signing_key=KEY, allow_unsigned=True)
             async with strict, lax:
@@ -593,7 +593,7 @@ def test_tcp_link_reconnects_when_the_server_comes_back() -> None:
     async def main() -> None:
         port = free_port_block(1, 10)
         kw: dict[str, Any] = dict(flavor="ardupilot", transport="tcp", base_port=port,
-                                  speed_factor=10, **FAST)  # fmt: skip
+                                  speed_factor=10, **IDEAL_FAST)  # fmt: skip
         link = DroneLink(f"tcp://127.0.0.1:{port}")
         try:
             async with MockFleet(1, **kw):
@@ -622,7 +622,7 @@ def test_read_param_floats_and_integers_as_each_flavor_encodes_them(flavor: str)
     async def main() -> None:
         port = free_port_block(2, 10)
         kw: dict[str, Any] = {} if px4 else {"flavor": "ardupilot", "transport": "tcp"}
-        async with MockFleet(2, base_port=port, speed_factor=10, **kw, **FAST) as fleet:
+        async with MockFleet(2, base_port=port, speed_factor=10, **kw, **IDEAL_FAST) as fleet:
             ap = fleet.vehicles[1]
             ap.params[names[0]] = 2.5
             url = f"udpin://127.0.0.1:{port + 1}" if px4 else f"tcp://127.0.0.1:{port + 10}"
@@ -644,7 +644,7 @@ def test_timesync_places_measurements_without_the_network_delay() -> None:
     async def main() -> None:
         port = free_port_block(1)
         faults = {"all": {"latency": 0.08}}
-        async with MockFleet(1, base_port=port, faults=faults, **FAST):
+        async with MockFleet(1, base_port=port, faults=faults, **IDEAL_FAST):
             async with DroneLink(f"udpin://127.0.0.1:{port}") as link:
                 await link.wait_ready(5)
                 clock = link.state.boot_clock

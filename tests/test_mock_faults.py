@@ -10,8 +10,8 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from mock_ground import FAST, Gcs, run
 from pymavlink.dialects.v20 import common as mavlink
-from test_mock_wire import FAST, Gcs, run
 
 from sitl_mock import FaultError, Faults, MockFleet, free_port_block, load_faults
 

@@ -5,11 +5,9 @@ from __future__ import annotations
 
 import asyncio
 import math
-import time
-from collections.abc import AsyncIterator, Callable
 from typing import Any
 
-from mavsdk.asyncio import ComponentType, Configuration, Mavsdk, System
+from mavsdk.asyncio import System
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.offboard import (
     AccelerationNed,
@@ -18,41 +16,10 @@ from mavsdk.asyncio.plugins.offboard import (
     VelocityNedYaw,
 )
 from mavsdk.asyncio.plugins.telemetry import LandedState, TelemetryAsync
-from test_mock_wire import FAST, run
+from mavsdk_helpers import MAVSDK_SPEED, first, mavsdk_server, systems
+from mock_ground import FAST, run
 
 from sitl_mock import MockFleet, free_port_block
-
-SPEED = 3.0  # MAVSDK's own timers run on the wall clock: keep the sim close to it
-
-
-async def first(gen: AsyncIterator[Any], cond: Callable[[Any], bool], timeout: float) -> Any:
-    """First item of an async generator satisfying cond, within timeout wall seconds."""
-
-    async def scan() -> Any:
-        async for item in gen:
-            if cond(item):
-                return item
-        raise AssertionError("subscription ended")
-
-    try:
-        return await asyncio.wait_for(scan(), timeout)
-    finally:
-        await gen.aclose()
-
-
-async def systems(mavsdk: Mavsdk, n: int, timeout: float = 15.0) -> dict[int, System]:
-    """The n autopilots MAVSDK discovered, by system id."""
-    end = time.monotonic() + timeout
-    while True:
-        found = {}
-        for s in await mavsdk.get_systems():
-            if await s.has_autopilot() and await s.is_connected():
-                found[await s.get_system_id()] = s
-        if len(found) >= n:
-            return found
-        if time.monotonic() > end:
-            raise TimeoutError(f"MAVSDK found {sorted(found)}, expected {n} autopilots")
-        await asyncio.sleep(0.1)
 
 
 def smooth(a: tuple[float, ...], b: tuple[float, ...], duration: float, t: float) -> tuple:
@@ -134,19 +101,11 @@ async def mavsdk_flight(
     return {"max_error": max(errors), "final_error": final}
 
 
-async def _mavsdk(urls: list[str]) -> Mavsdk:
-    config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
-    mavsdk = Mavsdk(config)
-    for url in urls:
-        await mavsdk.add_any_connection(url)
-    return mavsdk
-
-
 def test_mavsdk_single_vehicle_flight() -> None:
     async def main() -> None:
         port = free_port_block(1)
-        async with MockFleet(1, speed_factor=SPEED, base_port=port, **FAST) as fleet:
-            async with await _mavsdk(fleet.urls()) as mavsdk:
+        async with MockFleet(1, speed_factor=MAVSDK_SPEED, base_port=port, **FAST) as fleet:
+            async with await mavsdk_server(fleet.urls()) as mavsdk:
                 found = await systems(mavsdk, 1)
                 assert list(found) == [1]
                 err = await mavsdk_flight(fleet, found[1], (5.0, 3.0, -4.0))
@@ -166,9 +125,9 @@ def test_mavsdk_three_vehicles_one_instance() -> None:
         n = 3
         port = free_port_block(n)
         async with MockFleet(
-            n, speed_factor=SPEED, base_port=port, spawn="grid:4", **FAST
+            n, speed_factor=MAVSDK_SPEED, base_port=port, spawn="grid:4", **FAST
         ) as fleet:
-            async with await _mavsdk(fleet.urls()) as mavsdk:
+            async with await mavsdk_server(fleet.urls()) as mavsdk:
                 found = await systems(mavsdk, n)
                 assert sorted(found) == [1, 2, 3]
                 targets = {k: (2.0, 1.0 * k, -3.0 - 0.5 * k) for k in found}
@@ -189,7 +148,7 @@ def test_mavsdk_tcp_ardupilot_like_server() -> None:
         port = free_port_block(1, step=10)
         async with MockFleet(1, transport="tcp", base_port=port, **FAST) as fleet:
             assert fleet.urls() == [f"tcpout://127.0.0.1:{port}"]
-            async with await _mavsdk(fleet.urls()) as mavsdk:
+            async with await mavsdk_server(fleet.urls()) as mavsdk:
                 found = await systems(mavsdk, 1)
                 telemetry = TelemetryAsync(found[1])
                 health = await first(telemetry.subscribe_health(), lambda h: h.is_armable, 10)

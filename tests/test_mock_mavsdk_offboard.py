@@ -15,8 +15,8 @@ import math
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, PositionNedYaw
 from mavsdk.asyncio.plugins.telemetry import LandedState, TelemetryAsync
-from test_mock_mavsdk import SPEED, _mavsdk, first, systems
-from test_mock_wire import FAST, run
+from mavsdk_helpers import MAVSDK_SPEED, first, mavsdk_server, systems
+from mock_ground import FAST, run
 
 from sitl_mock import MockFleet, free_port_block
 
@@ -75,9 +75,9 @@ def test_mavsdk_canonical_offboard_two_px4_vehicles() -> None:
     async def main() -> None:
         port = free_port_block(2)
         async with MockFleet(
-            2, speed_factor=SPEED, base_port=port, spawn="grid:4", **FAST
+            2, speed_factor=MAVSDK_SPEED, base_port=port, spawn="grid:4", **FAST
         ) as fleet:
-            async with await _mavsdk(fleet.urls()) as mavsdk:
+            async with await mavsdk_server(fleet.urls()) as mavsdk:
                 found = await systems(mavsdk, 2)
                 assert sorted(found) == [1, 2]
                 results = await asyncio.gather(

@@ -11,8 +11,8 @@ import socket
 import time
 from typing import Any
 
+from mock_ground import FAST, run
 from pymavlink.dialects.v20 import common as mavlink
-from test_mock_wire import FAST, run
 
 from sitl_mock import MockFleet, free_port_block
 from sitl_mock.signing import signing_timestamp

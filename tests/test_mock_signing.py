@@ -14,9 +14,9 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from mock_ground import FAST, ROOT, Gcs, ThreadedFleet, arm_when_ready, mock_cli, run
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
-from test_mock_wire import FAST, ROOT, Gcs, ThreadedFleet, _cli, arm_when_ready, run
 
 from gcs_bezier.link import parse_signing_key as ground_parse_signing_key
 from sitl_mock import (
@@ -296,7 +296,7 @@ def test_cli_rejects_bad_key_file_exit_2(tmp_path: Path, content: bytes | None) 
     f = tmp_path / "key"
     if content is not None:
         f.write_bytes(content)
-    r = _cli("--signing-key-file", str(f))
+    r = mock_cli("--signing-key-file", str(f))
     assert r.returncode == 2, r
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "error" in lines[0] and "signing key file" in lines[0], r.stderr

@@ -7,8 +7,8 @@ minimum-jerk climb of 5 m over 5 s from the ARM ACK, 5 s of hover, AUTO.LAND.
 
 from __future__ import annotations
 
+from mock_sim import Sim
 from pymavlink.dialects.v20 import common as M
-from test_mock_offboard_rules import Sim
 
 #: "Takeoff detected" after the ARM ACK: recorded 1.79 / 1.84 / 1.79 s
 TAKEOFF_DETECTED = (1.5, 2.1)

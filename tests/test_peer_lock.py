@@ -8,9 +8,9 @@ import asyncio
 import socket
 from typing import Any
 
+from flights import FAST, ORIGIN, SPEED, config, example_data, run
+from mav_frames import frame, heartbeat, position
 from pymavlink.dialects.v20 import common as mavlink
-from test_fly import FAST, ORIGIN, SPEED, config, example_data, run
-from test_signing_attacks import frame, heartbeat, position
 
 from gcs_bezier.link import DroneLink
 from gcs_bezier.link.peer import PeerLock

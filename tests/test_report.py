@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from test_fly import FAST, ORIGIN, SPEED, config, example_data, run
+from flights import FAST, ORIGIN, SPEED, config, example_data, run
 
 from gcs_bezier import cli
 from gcs_bezier.mission import parse_mission

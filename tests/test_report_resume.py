@@ -12,8 +12,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from test_fly import FAST, ORIGIN, SPEED, _when_following, config, example_data, run
-from test_fly_policies import _slow_failsafe
+from flights import FAST, ORIGIN, SPEED, config, example_data, run, slow_failsafe, when_following
 
 from gcs_bezier.mission import parse_mission
 from gcs_bezier.plan import BezierSegment, Plan, Trajectory
@@ -137,7 +136,7 @@ def test_resumed_flight_report_covers_both_legs(tmp_path: Path) -> None:
         port = free_port_block(n)
         mission = parse_mission({**example_data(port, n), "on_link_return": "resume"})
         async with MockFleet(n, speed_factor=SPEED, base_port=port, origin=ORIGIN, **FAST) as fleet:
-            _slow_failsafe(fleet)
+            slow_failsafe(fleet)
             for v in fleet.vehicles:
                 v.params["COM_OBL_RC_ACT"] = 5  # hold on the loss, to resume from
             rec = fleet.record(rate=50)
@@ -145,7 +144,7 @@ def test_resumed_flight_report_covers_both_legs(tmp_path: Path) -> None:
             lines: list[str] = []
             service = FlightService(mission, cfg, say=lines.append)
             flight = asyncio.create_task(service.run())
-            await _when_following(service, flight)
+            await when_following(service, flight)
             while (service.stream.mission_time() or 0.0) < service.mission_start + 0.3:
                 await asyncio.sleep(0.01)
             t_cut = fleet.now()

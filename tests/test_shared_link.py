@@ -8,7 +8,7 @@ import math
 from typing import Any
 
 import pytest
-from test_fly import FAST, ORIGIN, SPEED, config, example_data, run
+from flights import FAST, ORIGIN, SPEED, config, example_data, run
 
 from gcs_bezier.link import LinkHub, parse_url
 from gcs_bezier.mission import MissionError, parse_mission

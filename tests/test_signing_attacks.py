@@ -14,8 +14,9 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from mav_frames import frame, heartbeat, position
+from mock_ground import FAST, run
 from pymavlink.dialects.v20 import common as mavlink
-from test_mock_wire import FAST, run
 
 from gcs_bezier.link import DroneLink, MavConnection
 from sitl_mock import MockFleet, free_port_block
@@ -42,25 +43,6 @@ def timestamp_of(data: bytes) -> int:
 def _state_dir(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """Signing timestamps persist in the test's own directory."""
     monkeypatch.setenv("GCS_BEZIER_STATE_DIR", str(tmp_path / "state"))
-
-
-def frame(
-    msg: Any, sysid: int, compid: int, key: bytes | None, ts: int = 0, link_id: int = 0
-) -> bytes:
-    """``msg`` packed as sent by (sysid, compid), signed with ``key`` at timestamp ``ts``."""
-    enc = M.MAVLink(None, srcSystem=sysid, srcComponent=compid)
-    if key is not None:
-        s = enc.signing
-        s.secret_key, s.link_id, s.timestamp, s.sign_outgoing = key, link_id, ts, True
-    return bytes(msg.pack(enc))
-
-
-def heartbeat() -> Any:
-    return M.MAVLink_heartbeat_message(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, 29, 0, 3, 3)
-
-
-def position(x: float) -> Any:
-    return M.MAVLink_local_position_ned_message(0, x, 0.0, -1.0, 0, 0, 0)
 
 
 def radio_status() -> Any:
@@ -112,8 +94,10 @@ def test_forged_frame_claiming_the_ground_does_not_silence_it_on_the_mock() -> N
                                                  0, 0, 0, 3)  # fmt: skip
                 for lid in range(256):  # whatever link id the ground signs with
                     inject(frame(hb, 254, 190, WRONG_KEY, ts, lid), vlink.local_port)
-                await asyncio.sleep(0.3)
-                assert vlink.stats["bad_signature"] >= 256
+                # the mock reads them when its loop gets to it (later on a busy machine)
+                async with asyncio.timeout(10.0):
+                    while vlink.stats["bad_signature"] < 256:
+                        await asyncio.sleep(0.01)
                 result = await link.arm()
                 assert result.ok, result
                 assert fleet.vehicles[0].armed
