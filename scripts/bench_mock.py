@@ -10,6 +10,11 @@ markdown table with the machine.
 
     python scripts/bench_mock.py                      # 50 vehicles, 30 s
     python scripts/bench_mock.py --vehicles 10 --duration 10
+    python scripts/bench_mock.py --flavor ardupilot      # GUIDED + NAV_TAKEOFF, fitted model
+    python scripts/bench_mock.py --model ideal           # another vehicle model
+
+``--flavor`` picks the protocol (PX4: OFFBOARD; ArduPilot: GUIDED, arm, NAV_TAKEOFF 3 m), both
+over UDP; ``--model`` the vehicle model (default: the flavor's fitted model).
 """
 
 from __future__ import annotations
@@ -32,8 +37,27 @@ from gcs_bezier.bench import machine_line  # noqa: E402
 # ---------------------------------------------------------------------------- ground side
 
 
-def ground(base_port: int, n: int, duration: float, rate: float) -> None:
-    """Ground station for all vehicles: drain telemetry, stream setpoints, offboard, arm."""
+def _commands(flavor: str, sysid: int, stage: str) -> list[object]:
+    """The one-off commands of ``stage``: "mode" (OFFBOARD, PX4 main mode 6 / GUIDED,
+    ArduCopter 4, and ArduPilot's data streams), "arm", "takeoff" (ArduPilot: 3 m)."""
+    from pymavlink.dialects.v20 import common as M
+
+    if stage == "mode":
+        custom = 6 if flavor == "px4" else 4
+        out = [M.MAVLink_command_long_message(sysid, 1, 176, 0, 1, custom, 0, 0, 0, 0, 0)]
+        if flavor == "ardupilot":  # ArduPilot streams only what is requested
+            out.append(M.MAVLink_request_data_stream_message(sysid, 1, 0, 10, 1))
+        return out
+    if stage == "arm":
+        return [M.MAVLink_command_long_message(sysid, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)]
+    if stage == "takeoff" and flavor == "ardupilot":
+        return [M.MAVLink_command_long_message(sysid, 1, 22, 0, 0, 0, 0, 0, 0, 0, 3.0)]
+    return []
+
+
+def ground(base_port: int, n: int, duration: float, rate: float, flavor: str = "px4") -> None:
+    """Ground station for all vehicles: drain telemetry, stream setpoints, mode, arm (and
+    NAV_TAKEOFF on ArduPilot)."""
     from pymavlink.dialects.v20 import common as M
 
     enc = M.MAVLink(None, srcSystem=255, srcComponent=190)
@@ -50,9 +74,7 @@ def ground(base_port: int, n: int, duration: float, rate: float) -> None:
     t0 = time.monotonic()
     next_sp = t0
     period = 1.0 / rate
-    armed_at = t0 + 2.0
-    mode_at = t0 + 1.0
-    did_mode = did_arm = False
+    due: dict[str, float | None] = {"mode": t0 + 1.0, "arm": t0 + 2.0, "takeoff": t0 + 2.5}
     tx = 0
     while True:
         now = time.monotonic()
@@ -85,10 +107,8 @@ def ground(base_port: int, n: int, duration: float, rate: float) -> None:
                 x, y, z, vx, vy, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
             )  # fmt: skip
             msgs = [msg]
-            if not did_mode and now > mode_at:
-                msgs.append(M.MAVLink_command_long_message(i + 1, 1, 176, 0, 1, 6, 0, 0, 0, 0, 0))
-            if not did_arm and now > armed_at:
-                msgs.append(M.MAVLink_command_long_message(i + 1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0))
+            for stage in [k for k, at in due.items() if at is not None and now > at]:
+                msgs += _commands(flavor, i + 1, stage)
             if int(t) != int(t - period):
                 msgs.append(M.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
             for m in msgs:
@@ -96,8 +116,9 @@ def ground(base_port: int, n: int, duration: float, rate: float) -> None:
                 enc.seq = (enc.seq + 1) & 0xFF
                 s.sendto(data, a)
                 tx += 1
-        did_mode = did_mode or now > mode_at
-        did_arm = did_arm or now > armed_at
+        for k, at in due.items():
+            if at is not None and now > at:
+                due[k] = None  # sent once
     print(f"ground: received {rx} datagrams, sent {tx}", file=sys.stderr)
 
 
@@ -111,13 +132,16 @@ async def bench(args: argparse.Namespace) -> dict[str, float]:
     cmd = [
         sys.executable, __file__, "--ground", "--vehicles", str(args.vehicles),
         "--base-port", str(args.base_port), "--duration", str(args.duration + 1.0),
-        "--setpoint-rate", str(args.setpoint_rate),
+        "--setpoint-rate", str(args.setpoint_rate), "--flavor", args.flavor,
     ]  # fmt: skip
     proc = subprocess.Popen(cmd)
     try:
         await asyncio.sleep(0.5)  # let the ground side bind its ports
         fleet = MockFleet(
             args.vehicles,
+            flavor=args.flavor,
+            model=args.model,
+            transport="udp",
             base_port=args.base_port,
             physics_rate=args.physics_rate,
             spawn="grid:6",
@@ -167,22 +191,28 @@ def main() -> int:
     p.add_argument("--physics-rate", type=float, default=250.0)
     p.add_argument("--setpoint-rate", type=float, default=50.0)
     p.add_argument("--base-port", type=int, default=24540)
+    p.add_argument("--flavor", choices=("px4", "ardupilot"), default="px4")
+    p.add_argument(
+        "--model", choices=("ideal", "px4", "ardupilot"), default=None,
+        help="vehicle model (default: the flavor's fitted model)",
+    )  # fmt: skip
     p.add_argument("--ground", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args()
     if args.ground:
-        ground(args.base_port, args.vehicles, args.duration, args.setpoint_rate)
+        ground(args.base_port, args.vehicles, args.duration, args.setpoint_rate, args.flavor)
         return 0
     r = asyncio.run(bench(args))
     cmd = "python scripts/bench_mock.py " + " ".join(sys.argv[1:])
     print(f"Machine: {machine_line()}")
     print(f"Command: `{cmd.strip()}`\n")
     print(
-        "| vehicles | physics | setpoints in | measured | steps/s | worst lag | late steps "
-        "| CPU (one core = 100%) | msgs in/s | msgs out/s | flying | errors |"
+        "| vehicles | flavor / model | physics | setpoints in | measured | steps/s | worst lag "
+        "| late steps | CPU (one core = 100%) | msgs in/s | msgs out/s | flying | errors |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     print(
-        f"| {args.vehicles} | {args.physics_rate:g} Hz | {args.setpoint_rate:g} Hz each "
+        f"| {args.vehicles} | {args.flavor} / {args.model or args.flavor} "
+        f"| {args.physics_rate:g} Hz | {args.setpoint_rate:g} Hz each "
         f"| {r['wall']:.0f} s | {r['rate']:.1f} | {r['worst_lag_ms']:.1f} ms | {r['late']} "
         f"| {r['cpu'] * 100:.0f}% | {r['rx_per_s']:.0f} | {r['tx_per_s']:.0f} "
         f"| {r['flying']}/{args.vehicles} | {r['errors']} |"
