@@ -15,11 +15,9 @@ would kill the service): it raises :class:`WorkerDied`, and a new process is sta
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import functools
 import logging
 import multiprocessing
-import os
 import threading
 from collections.abc import Callable
 from concurrent.futures import Future, ProcessPoolExecutor
@@ -32,7 +30,6 @@ log = logging.getLogger(__name__)
 
 T = TypeVar("T")
 
-NICE = 10  # the worker's niceness above the service's
 RESTARTS = 3  # new processes after one died; then every call runs in a thread
 
 
@@ -50,13 +47,6 @@ def _ready() -> bool:
     import gcs_bezier.planner.replan  # noqa: F401
 
     return True
-
-
-def _lower_priority() -> None:
-    """The worker yields the cores to the stream: setpoints are due every tick, a replan
-    only by its switch instant."""
-    with contextlib.suppress(OSError, AttributeError):  # not permitted / not on this system
-        os.nice(NICE)
 
 
 def _spawn(pool: ProcessPoolExecutor, warm: Future[bool]) -> None:
@@ -102,9 +92,7 @@ class PlanningWorker:
         if self._pool is not None or self.broken:
             return
         try:
-            self._pool = ProcessPoolExecutor(
-                max_workers=1, mp_context=_context(), initializer=_lower_priority
-            )
+            self._pool = ProcessPoolExecutor(max_workers=1, mp_context=_context())
         except (OSError, RuntimeError) as exc:  # no processes here: plan in threads
             log.warning("planning worker not started (%s): planning in a thread", exc)
             self._pool, self.broken = None, True
