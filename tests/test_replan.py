@@ -148,7 +148,8 @@ def test_a_switch_instant_whose_plan_would_be_late_is_skipped(
     mission: Mission, first: Plan
 ) -> None:
     """replan_first with ``ready_by``: an instant already past its deadline is not planned
-    (the next one is); the last one is always tried."""
+    (the next one is), a plan found after it is dropped for the next instant; the last one is
+    always tried."""
     import time
 
     now = time.monotonic()
@@ -159,6 +160,9 @@ def test_a_switch_instant_whose_plan_would_be_late_is_skipped(
     assert last.t_switch == 5.8  # tried although late: the service then sees it is late
     kept = replan_first(mission, first, switches, ready_by=[now + 60.0, now + 60.0])
     assert kept.t_switch == 5.6 and kept.plan is not None
+    soon = time.monotonic() + 1e-4  # over before a replan can finish: its plan comes too late
+    dropped = replan_first(mission, first, switches, ready_by=[soon, time.monotonic() + 60.0])
+    assert dropped.t_switch == 5.8 and dropped.plan is not None
 
 
 def test_no_replan_without_time_left(mission: Mission, first: Plan) -> None:

@@ -94,6 +94,8 @@ def test_forged_frame_claiming_the_ground_does_not_silence_it_on_the_mock() -> N
                                                  0, 0, 0, 3)  # fmt: skip
                 for lid in range(256):  # whatever link id the ground signs with
                     inject(frame(hb, 254, 190, WRONG_KEY, ts, lid), vlink.local_port)
+                    if lid % 16 == 15:  # paced: a burst of 256 overflows a busy socket's buffer
+                        await asyncio.sleep(0.005)
                 # the mock reads them when its loop gets to it (later on a busy machine)
                 async with asyncio.timeout(10.0):
                     while vlink.stats["bad_signature"] < 256:

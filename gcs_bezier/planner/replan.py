@@ -167,18 +167,20 @@ def replan_first(
     little later starts it from other directions where the first found no plan.
     ``states_at(t_switch)``: the measured states of the drones off their plans, at each.
     ``ready_by``: per switch instant, the ``time.monotonic()`` by which its plan is needed; an
-    instant that the last attempt's time would overrun is skipped (not planned too late)."""
+    instant that the last attempt's time would overrun is skipped, and a plan found after its
+    instant's deadline is dropped for the next instant (a plan too late is of no use)."""
     if not switches:
         raise ValueError("no switch instant given")
-    result, took = None, 0.0
+    result, took, last = None, 0.0, len(switches) - 1
     for i, t in enumerate(switches):
         started = time.monotonic()
-        if ready_by is not None and started + took > ready_by[i] and i < len(switches) - 1:
+        if ready_by is not None and started + took > ready_by[i] and i < last:
             continue  # too late for this one: the next instant may not be
         states = None if states_at is None else states_at(t)
         result = replan(mission, plan, t, states, **kwargs)
         took = time.monotonic() - started
-        if result.plan is not None:
+        in_time = ready_by is None or time.monotonic() <= ready_by[i]
+        if result.plan is not None and (in_time or i == last):
             return result
     assert result is not None  # the last instant is always tried
     return result

@@ -301,7 +301,8 @@ class Replanner:
         ctx = self.ctx
         assert ctx.plan is not None and ctx.stream is not None
         now = self._mission_time() or appear
-        t_switch = now + self._lead(self.last_duration or ctx.plan_seconds)
+        # the check whether the plan flown stays certified comes first, from the same lead
+        t_switch = now + self._lead((self.last_duration or ctx.plan_seconds) + self.check_duration)
         mission_plan = since(ctx.plan, ctx.mission_start)
         if t_switch > mission_plan.t_end - 0.5:
             ctx.say(f"{head}, too near the plan's end: not replanned")
