@@ -334,12 +334,15 @@ def test_fleet_already_airborne_is_flown_from_where_it_hovers() -> None:
             {**d, "start": d["goal"], "goal": d["start"]} for d in data["drones"]
         ]
         back = parse_mission(back_data)
-        async with MockFleet(n, speed_factor=SPEED, base_port=port, origin=ORIGIN, **FAST) as fleet:
-            first = await fly_mission(there, config(), say=lambda s: None)
+        # 3x, not 5x: from the hover the mission clock starts at once, as the flight's planning
+        # worker starts; at 5x beside the suite's other process d3 strayed 1.02 m (e = 1 m)
+        speed = ARDUPILOT_SPEED
+        async with MockFleet(n, speed_factor=speed, base_port=port, origin=ORIGIN, **FAST) as fleet:
+            first = await fly_mission(there, config(speed), say=lambda s: None)
             assert first.status == EXIT_OK, first.reason
             lines: list[str] = []
             rec = fleet.record(rate=50)
-            second = await fly_mission(back, config(), say=lines.append)
+            second = await fly_mission(back, config(speed), say=lines.append)
             rec.close()
             assert second.status == EXIT_OK, second.reason
             assert any("airborne" in line for line in lines)
