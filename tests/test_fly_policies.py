@@ -394,17 +394,21 @@ def test_ctrl_c_holds_and_a_second_one_exits_at_once(hits: int) -> None:
         mission = parse_mission(example_data(port, n))
         async with MockFleet(n, speed_factor=SPEED, base_port=port, origin=ORIGIN, **FAST) as fleet:
             lines: list[str] = []
+
+            def say(line: str) -> None:
+                lines.append(line)
+                if hits == 2 and "operator stopped" in line:
+                    # pressed again as soon as the first was taken, while the fleet is set to
+                    # hold (two signals that arrive before the loop reads them are one to
+                    # Python; polled from the test, the hold could end first on a busy machine)
+                    os.kill(os.getpid(), signal.SIGINT)
+
             flight = asyncio.create_task(
-                fly_mission(mission, config(), say=lines.append, handle_signals=True)
+                fly_mission(mission, config(), say=say, handle_signals=True)
             )
             while not any("mission clock started" in line for line in lines):
                 await asyncio.sleep(0.01)
-            for k in range(hits):
-                os.kill(os.getpid(), signal.SIGINT)
-                # as an operator presses it again: after the first was taken (two signals that
-                # arrive before the loop reads them are one to Python, on a busy machine)
-                while k == 0 and not any("operator stopped" in line for line in lines):
-                    await asyncio.sleep(0.001)
+            os.kill(os.getpid(), signal.SIGINT)
             if hits == 1:
                 result = await flight
                 assert result.status == EXIT_INTERRUPTED

@@ -6,7 +6,6 @@ without a command: on the ground it is disarmed, in the air it holds, and the li
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import time
 from collections.abc import Awaitable, Callable
 from typing import Any
@@ -17,6 +16,7 @@ from ..link import ActionResult, Flavor, LinkError
 from .agent import DroneAgent
 from .config import EXIT_ABORTED, FlightError, Stage
 from .context import FlightContext
+from .tasks import stop_task
 
 __all__ = [
     "HOLD_STILL_TIMEOUT",
@@ -73,9 +73,7 @@ async def confirm_all(
     finally:
         stop.cancel()
     if not gathered.done():  # an abort (Ctrl-C): no drone waits for its confirmation longer
-        gathered.cancel()
-        with contextlib.suppress(asyncio.CancelledError):
-            await gathered
+        await stop_task(gathered)
         return [ctx.abort_reason]
     errors = [e for e in gathered.result() if e]
     if ctx.aborted:

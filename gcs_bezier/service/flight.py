@@ -32,7 +32,6 @@ Times: plan and mission times are *sim* seconds, i.e. wall seconds times ``speed
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import dataclasses
 import math
 import signal
@@ -72,6 +71,7 @@ from .planning import plan_flight, plan_resume
 from .plans import concat_plans, sub_mission
 from .replanning import Replanner
 from .status import DroneRow, FleetStatus, StatusDisplay
+from .tasks import stop_task
 from .traffic import TrafficTracker, open_traffic
 from .worker import PlanningWorker
 
@@ -308,11 +308,7 @@ class FlightService:
         if self.ctx.stream is not None:
             self.ctx.stream.stop()
         if self._stream_task is not None:
-            self._stream_task.cancel()
-            try:
-                await self._stream_task
-            except (asyncio.CancelledError, Exception):
-                pass
+            await stop_task(self._stream_task)
         await asyncio.gather(*(a.link.close() for a in self.ctx.agents), return_exceptions=True)
         await asyncio.gather(*(fw.close() for fw in self._forwards), return_exceptions=True)
 
@@ -384,11 +380,7 @@ class FlightService:
                 self._feed.close()
             if self._traffic is not None:
                 self._traffic.close()
-            monitor.cancel()
-            try:
-                await monitor
-            except asyncio.CancelledError:
-                pass
+            await stop_task(monitor)
 
     async def _open_feed(self) -> None:
         """The live obstacle feed, when the config names one (:mod:`.obstacle_feed`)."""
@@ -483,9 +475,7 @@ class FlightService:
                 await ctx.sleep_sim(0.1)
         finally:
             if task is not None:
-                task.cancel()
-                with contextlib.suppress(asyncio.CancelledError):
-                    await task
+                await stop_task(task)
         if not ctx.aborted:
             for a in ctx.agents:
                 a.set_stage(Stage.SETTLING)
