@@ -12,10 +12,11 @@ PVA = 0b110000000000  # 3072: position + velocity + acceleration, as recorded
 
 
 class Sim:
-    """One PX4 vehicle, a ground station (255/190) sending a 1 Hz HEARTBEAT, a sim clock."""
+    """One vehicle (PX4 unless ``flavor``), a ground station (255/190) sending a 1 Hz HEARTBEAT,
+    a sim clock."""
 
-    def __init__(self, **kw: object) -> None:
-        self.ap = Autopilot(VehicleConfig(index=0, flavor="px4", **kw))
+    def __init__(self, flavor: str = "px4", **kw: object) -> None:
+        self.ap = Autopilot(VehicleConfig(index=0, flavor=flavor, **kw))
         self.t = 0.0
         self.gcs = M.MAVLink(None, srcSystem=255, srcComponent=190)
         self.vmav = M.MAVLink(None, srcSystem=self.ap.system_id, srcComponent=1)
@@ -62,10 +63,10 @@ class Sim:
         p = self.ap.position
         self.setpoint((p[0], p[1], p[2]))
 
-    def run(self, seconds: float, sp=None, rate: float = 20.0, until=None) -> bool:
-        every = max(1, round(1.0 / (rate * DT)))
-        for k in range(int(round(seconds / DT))):
-            self.t += DT
+    def run(self, seconds: float, sp=None, rate: float = 20.0, until=None, dt: float = DT) -> bool:
+        every = max(1, round(1.0 / (rate * dt)))
+        for k in range(int(round(seconds / dt))):
+            self.t += dt
             if self.t + 1e-9 >= self._next_gcs_hb:
                 self._next_gcs_hb += 1.0
                 self.send(
@@ -75,7 +76,7 @@ class Sim:
                 )
             if sp is not None and k % every == 0:
                 sp()
-            self.rt(self.ap.step(DT, self.t))
+            self.rt(self.ap.step(dt, self.t))
             self.rt(self.ap.telemetry(self.t))
             if until is not None and until():
                 return True

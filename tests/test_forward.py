@@ -11,10 +11,9 @@ from __future__ import annotations
 import asyncio
 import time
 from collections.abc import Callable, Coroutine
-from pathlib import Path
 from typing import Any
 
-import yaml
+from flights import EXAMPLE, ORIGIN, example_data
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as M
 
@@ -24,13 +23,10 @@ from gcs_bezier.mission import parse_mission
 from gcs_bezier.service import EXIT_ABORTED, FlightConfig, FlightService
 from sitl_mock import MockFleet, free_port_block
 
-ROOT = Path(__file__).resolve().parents[1]
-EXAMPLE = ROOT / "examples" / "paper_ex2_five_drones.yaml"
 SPEED = 5.0
 # the ideal vehicle model (it follows its setpoints without PX4's lag, so no lag
 # compensation): these tests are about the links, not about how a vehicle tracks
 FAST = dict(estimate_delay=0.2, spool_up=0.2, spawn="grid:5", model="ideal")
-ORIGIN = (47.397742, 8.545594, 488.0)
 PX4_AUTO, PX4_LOITER = 4, 3  # DO_SET_MODE param2 / param3 of AUTO.LOITER
 KEY = b"k" * 32
 OTHER_KEY = b"o" * 32
@@ -38,18 +34,6 @@ OTHER_KEY = b"o" * 32
 
 def run(coro: Coroutine[Any, Any, Any], timeout: float = 60.0) -> Any:
     return asyncio.run(asyncio.wait_for(coro, timeout))
-
-
-def mission_data(port: int, n: int) -> dict[str, Any]:
-    """The example's first ``n`` drones on links ``port + i``, at the mock's origin."""
-    data = yaml.safe_load(EXAMPLE.read_text())
-    data["drones"] = data["drones"][:n]
-    data["origin"] = dict(zip(("lat", "lon", "alt"), ORIGIN, strict=True))
-    data["limits"]["tracking_tolerance"] = 1.0
-    for i, d in enumerate(data["drones"]):
-        d["link"] = f"udpin://127.0.0.1:{port + i}"
-        d["system_id"] = i + 1
-    return data
 
 
 def config(**kw: Any) -> FlightConfig:
@@ -119,7 +103,7 @@ def test_station_alongside_sees_every_vehicle_reads_a_param_and_takes_one_over()
     async def main() -> None:
         n = 3
         port = free_port_block(n + 1)
-        mission = parse_mission(mission_data(port, n))
+        mission = parse_mission(example_data(port, n))
         fwd = f"udpout://127.0.0.1:{port + n}"
         lines: list[str] = []
         async with (
@@ -182,7 +166,7 @@ def test_a_mode_change_the_service_did_not_command_is_a_takeover() -> None:
     async def main() -> None:
         n = 3
         port = free_port_block(n)
-        mission = parse_mission(mission_data(port, n))
+        mission = parse_mission(example_data(port, n))
         async with MockFleet(n, speed_factor=SPEED, base_port=port, origin=ORIGIN, **FAST) as fleet:
             service = FlightService(mission, config(), say=lambda s: None)
             flight = asyncio.create_task(service.run())

@@ -12,10 +12,9 @@ from __future__ import annotations
 
 import math
 
+import mock_sim
 import pytest
 from pymavlink.dialects.v20 import common as M
-
-from sitl_mock.autopilot import Autopilot, VehicleConfig
 
 DT = 0.004  # fixed step while flying
 DT_IDLE = 0.02  # fixed step while waiting on the ground for the estimate
@@ -79,29 +78,11 @@ NO_RC_DESCENT_SPEED = (2.2, 2.8)
 GROUND_DISARM_AFTER_ARM = (9.0, 11.0)
 
 
-class Sim:
+class Sim(mock_sim.Sim):
     """One ArduCopter vehicle, a ground station and a sim clock."""
 
     def __init__(self, **kw: object) -> None:
-        self.ap = Autopilot(VehicleConfig(index=0, flavor="ardupilot", **kw))
-        self.t = 0.0
-        self.gcs = M.MAVLink(None, srcSystem=255, srcComponent=190)
-        self.vmav = M.MAVLink(None, srcSystem=self.ap.system_id, srcComponent=1)
-        self.out: list = []  # (t, msg): everything the vehicle produced
-        self._next_gcs_hb = 0.0
-
-    def rt(self, msgs: list) -> list:
-        out = []
-        for m in msgs:
-            parsed = M.MAVLink(None).parse_buffer(m.pack(self.vmav))
-            assert parsed is not None and len(parsed) == 1
-            out.append(parsed[0])
-        self.out += [(self.t, m) for m in out]
-        return out
-
-    def send(self, msg) -> list:
-        parsed = M.MAVLink(None).parse_buffer(msg.pack(self.gcs))[0]
-        return self.rt(self.ap.handle(parsed, self.t))
+        super().__init__("ardupilot", **kw)
 
     def cmd_replies(self, command: int, *params: float, tsys: int = 1, tcomp: int = 1) -> list:
         p = list(params) + [0.0] * (7 - len(params))
@@ -132,23 +113,7 @@ class Sim:
         )
 
     def run(self, seconds: float, sp=None, rate: float = 50.0, until=None, dt: float = DT):
-        every = max(1, round(1.0 / (rate * dt)))
-        for k in range(int(round(seconds / dt))):
-            self.t += dt
-            if self.t + 1e-9 >= self._next_gcs_hb:
-                self._next_gcs_hb += 1.0
-                self.send(
-                    M.MAVLink_heartbeat_message(
-                        M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE, 3
-                    )
-                )
-            if sp is not None and k % every == 0:
-                sp()
-            self.rt(self.ap.step(dt, self.t))
-            self.rt(self.ap.telemetry(self.t))
-            if until is not None and until():
-                return True
-        return False
+        return super().run(seconds, sp, rate, until, dt)
 
     def hb(self):
         return self.rt([self.ap.heartbeat()])[-1]

@@ -10,7 +10,7 @@ from collections.abc import Coroutine
 from pathlib import Path
 from typing import Any
 
-import yaml
+from flights import ORIGIN, example_data
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as M
 
@@ -19,13 +19,10 @@ from gcs_bezier.mission import parse_mission
 from gcs_bezier.service import EXIT_INTERRUPTED, FlightConfig, FlightService
 from sitl_mock import MockFleet, free_port_block
 
-ROOT = Path(__file__).resolve().parents[1]
-EXAMPLE = ROOT / "examples" / "paper_ex2_five_drones.yaml"
 SPEED = 5.0
 # the ideal vehicle model (it follows its setpoints without PX4's lag, so no lag
 # compensation): these tests are about the links, not about how a vehicle tracks
 FAST = dict(estimate_delay=0.2, spool_up=0.2, spawn="grid:5", model="ideal")
-ORIGIN = (47.397742, 8.545594, 488.0)
 
 
 def run(coro: Coroutine[Any, Any, Any], timeout: float = 60.0) -> Any:
@@ -63,17 +60,6 @@ def test_records_are_a_big_endian_microsecond_stamp_then_the_frame(tmp_path: Pat
     assert t == t2 == 1_700_000_000.25
 
 
-def _mission(port: int, n: int) -> Any:
-    data = yaml.safe_load(EXAMPLE.read_text())
-    data["drones"] = data["drones"][:n]
-    data["origin"] = dict(zip(("lat", "lon", "alt"), ORIGIN, strict=True))
-    data["limits"]["tracking_tolerance"] = 1.0
-    for i, d in enumerate(data["drones"]):
-        d["link"] = f"udpin://127.0.0.1:{port + i}"
-        d["system_id"] = i + 1
-    return parse_mission(data)
-
-
 def test_a_flight_log_holds_every_link_in_a_tlog_pymavlink_reads(tmp_path: Path) -> None:
     """Three drones, flown until the mission clock runs, then stopped: DIR/flight.tlog has
     every vehicle's HEARTBEATs and the ground's setpoints to each, in time order."""
@@ -87,7 +73,7 @@ def test_a_flight_log_holds_every_link_in_a_tlog_pymavlink_reads(tmp_path: Path)
         )  # fmt: skip
         async with MockFleet(n, speed_factor=SPEED, base_port=port, origin=ORIGIN, **FAST):
             t0 = time.time()
-            service = FlightService(_mission(port, n), cfg, say=lambda s: None)
+            service = FlightService(parse_mission(example_data(port, n)), cfg, say=lambda s: None)
             flight = asyncio.create_task(service.run())
             # stopped early in the flight: a busy machine's tracking errors must not end it
             while service.stream is None or (service.stream.mission_time() or -1.0) < 0.5:
