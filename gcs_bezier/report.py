@@ -390,9 +390,7 @@ def _analyse(d: Path, rows: list[dict[str, Any]], mission_path: str | None) -> F
         for i in range(len(plan.trajectories))
     ]
     grid, sep, pa, pb = _separation(tracks)
-    world, source = _mission_file(d, mission_path)
-    r, r_source = _safety_distance(rows, world, source)
-    summary = [r for r in rows if r["kind"] == "summary"]
+    world, r, r_source, result_lines = flight_facts(d, rows, mission_path)
     return FlightReport(
         mission=plan.mission or "(unnamed)",
         plan=plan,
@@ -404,13 +402,25 @@ def _analyse(d: Path, rows: list[dict[str, Any]], mission_path: str | None) -> F
         sep_t=grid,
         sep=sep,
         sep_pair=(pa, pb),
-        result_lines=[str(x) for x in summary[-1].get("lines", [])] if summary else [],
+        result_lines=result_lines,
         tracking_tolerance=None if e is None else float(e),
         clock_started=started,
         first_plan=first if plan is not first else None,
         switches=switches(rows, since),
         world=world,
     )
+
+
+def flight_facts(
+    d: Path, rows: list[dict[str, Any]], mission_path: str | None
+) -> tuple[Any, float | None, str, list[str]]:
+    """What a report takes from beside the flight: the mission (``mission_path``, else the
+    log folder's), R and where R came from, and the service's own result lines."""
+    world, source = _mission_file(d, mission_path)
+    r, r_source = _safety_distance(rows, world, source)
+    summary = [x for x in rows if x["kind"] == "summary"]
+    lines = [str(x) for x in summary[-1].get("lines", [])] if summary else []
+    return world, r, r_source, lines
 
 
 MissionClock = Callable[[np.ndarray], np.ndarray]

@@ -38,12 +38,11 @@ from .report import (
     _arrival,
     _clock_segments,
     _mission_clock,
-    _mission_file,
-    _safety_distance,
     _separation,
     arrival_text,
     draw_separation,
     draw_top_common,
+    flight_facts,
     measured_positions,
     report_figure,
     table,
@@ -239,9 +238,7 @@ def analyse_legs(
         err = np.concatenate([leg.tracks[i].tracking for leg in legs])
         tracks.append(DroneTrack(tr.id, wall[tr.id], pos[tr.id], t_follow, err, arrival, goal))
     grid, sep, pa, pb = _separation(tracks, SEPARATION_STEP / k)
-    world, source = _mission_file(d, mission_path)
-    r, r_source = _safety_distance(rows, world, source)
-    summary = [x for x in rows if x["kind"] == "summary"]
+    world, r, r_source, result_lines = flight_facts(d, rows, mission_path)
     return FlightReport(
         mission=legs[0].plan.mission or "(unnamed)",
         plan=last.plan,
@@ -253,7 +250,7 @@ def analyse_legs(
         sep_t=grid,
         sep=sep,
         sep_pair=(pa, pb),
-        result_lines=[str(x) for x in summary[-1].get("lines", [])] if summary else [],
+        result_lines=result_lines,
         tracking_tolerance=None if e is None else float(e),
         clock_started=last.clock_start is not None,
         first_plan=last.first_plan,
