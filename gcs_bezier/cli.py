@@ -43,11 +43,12 @@ SCENARIOS: dict[str, tuple[Path, dict[str, Any], float]] = {
     "paper-ex2": (DEMO_MISSION, {}, DEMO_SPEED),
     # example 1 has no origin, and its corridor leaves about 0.5 m on every distance: e = 0.3.
     # Its walker2 must be replanned for within about 0.9 s of mission time; a replan's lead
-    # (wall time to plan, times the speed factor) on a busy machine at 3x took more: 2x
+    # (wall time to plan, times the speed factor, and PX4's 0.3 s setpoint lead) on a busy
+    # machine filled it at 3x, and once at 2x: real time, as the paper flies it
     "paper-ex1": (
         EXAMPLES / "paper_ex1_two_drones.yaml",
         {"origin": {"lat": 47.397742, "lon": 8.545594, "alt": 488.0}, "tracking_tolerance": 0.3},
-        2.0,
+        1.0,
     ),
 }
 

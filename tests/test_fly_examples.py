@@ -36,9 +36,14 @@ from sitl_mock import MockFleet, free_port_block, min_separation
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 WIND = {"steady": (1.5, -1.0, 0.0), "gust_sigma": 0.5}  # m/s: a light breeze, gusty
 SPEED = 2.0  # slower than the other flight tests: e is 0.6 m, not their 1.0 m
-#: sim s per wall s where 2 is too fast for one core (the ArduCopter model and its TCP links
-#: cost more than PX4's)
+#: sim s per wall s where 2 is too fast for one core, or for a replan window (the ArduCopter
+#: model and its TCP links cost more than PX4's)
 SPEED_BY_SIZE = {
+    # real time, as the paper flies it: walker2 leaves a window of about 0.9 s (7.75 s on,
+    # every replan is uncertified), and at 2x a loaded machine's replan lead filled it (PX4,
+    # its 0.3 s setpoint lead added: switch at 7.8 s, no certified replan, braked)
+    ("paper_ex1_two_drones", "px4"): 1.0,
+    ("paper_ex1_two_drones", "ardupilot"): 1.0,
     ("swap16", "ardupilot"): 1.0,  # at 2x beside another test process: held, 0.73 m off
     ("swap50", "px4"): 0.5,
     ("swap50", "ardupilot"): 0.5,
@@ -136,7 +141,7 @@ def test_example_flown_in_wind_on_the_fitted_model(example: str, flavor: str) ->
             rec.close()
             e = service.tracking_tolerance
             assert e == BUDGETS.get(example, BUDGET)
-            assert result.status == EXIT_OK, (result.reason, fleet.timing())
+            assert result.status == EXIT_OK, (result.reason, lines[-6:], fleet.timing())
             assert all(s.stage == "done" for s in result.drones.values()), result.drones
             r = mission.limits.safety_distance
             assert min_separation(rec.rows, n) >= r  # ground truth, the whole flight
