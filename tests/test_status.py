@@ -131,6 +131,13 @@ def test_render_colors() -> None:
     assert red not in ok and green in ok
 
 
+def test_a_drone_taken_over_by_an_operator_is_red() -> None:
+    red = "\x1b[1;31m"
+    status = _status()
+    status.drones[2] = DroneRow("d3", "ok", "POSCTL", True, "operator", None, None, None)
+    assert red in _line(_ansi_lines(status), "operator")
+
+
 # ------------------------------------------------------------------------------- plain
 
 

@@ -52,7 +52,8 @@ _WIDE_HEADERS: tuple[str, ...] = (
 _WIDE_HEADERS += ("rate Hz",)
 
 _DASH = "-"
-_RED_STAGES = frozenset({"lost", "link lost", "failed"})
+#: a drone taken over by an operator is no longer commanded by the service: as loud as a loss
+_RED_STAGES = frozenset({"lost", "link lost", "failed", "operator"})
 _GREEN_STAGES = frozenset({"arrived", "done"})
 
 
