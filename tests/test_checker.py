@@ -12,7 +12,9 @@ import pytest
 from numpy.polynomial import Polynomial
 
 from gcs_bezier import bezier
-from gcs_bezier.checker import _squared_norm, check_plan, min_of_bezier
+from gcs_bezier.checker import check_plan, min_of_bezier
+from gcs_bezier.checker.minimum import branch_and_bound
+from gcs_bezier.checker.separation import squared_norm
 from gcs_bezier.mission import Mission, parse_mission
 from gcs_bezier.plan import BezierSegment, Plan, Trajectory
 
@@ -164,23 +166,22 @@ def test_min_of_bezier_flat_and_constant_curves() -> None:
 
 def test_piece_cap_keeps_the_bound_valid() -> None:
     """With a tiny piece budget the gap may exceed tol, but lower stays a true lower bound."""
-    from gcs_bezier.checker import _branch_and_bound
 
     rng = np.random.default_rng(11)
     cp = rng.normal(0.0, 5.0, (30, 11))
-    res = _branch_and_bound(cp, 1e-12, max_pieces=40, max_rounds=4)
+    res = branch_and_bound(cp, 1e-12, max_pieces=40, max_rounds=4)
     dense = (cp @ bezier.bernstein(10, np.linspace(0.0, 1.0, 100_001)).T).min(axis=1)
     assert np.all(res.lower <= dense + 1e-12)
     assert np.all(res.upper >= dense - 1e-9)
     assert not res.converged.all()  # the budget really was too small
-    full = _branch_and_bound(cp, 1e-9)
+    full = branch_and_bound(cp, 1e-9)
     assert full.converged.all()
     assert np.all(full.upper - full.lower <= 1e-9 + 1e-15)
 
 
-def test_fast_squared_norm_equals_bezier_squared_norm() -> None:
+def test_fast_squared_norm_equals_beziersquared_norm() -> None:
     r = np.random.default_rng(7).normal(size=(30, 9, 3))
-    assert np.allclose(_squared_norm(r), bezier.squared_norm(r), atol=1e-12)
+    assert np.allclose(squared_norm(r), bezier.squared_norm(r), atol=1e-12)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -501,12 +502,12 @@ def test_fifty_drones_check_fast() -> None:
 
 
 def test_batched_pairs_give_the_same_result(monkeypatch: pytest.MonkeyPatch) -> None:
-    import gcs_bezier.checker as checker
+    from gcs_bezier.checker import separation
 
     trajs = random_fleet(9, 6, 3, seed=4)
     mission = mission_for(trajs, v_max=1e3, a_max=1e3)
     whole = check_plan(plan_of(trajs), mission)
-    monkeypatch.setattr(checker, "BATCH_CURVES", 7)  # 2 pairs (3 intervals each) per batch
+    monkeypatch.setattr(separation, "BATCH_CURVES", 7)  # 2 pairs (3 intervals each) per batch
     batched = check_plan(plan_of(trajs), mission)
     assert [(p.a, p.b) for p in whole.pairs] == [(p.a, p.b) for p in batched.pairs]
     assert np.allclose(
