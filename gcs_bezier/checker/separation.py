@@ -97,9 +97,11 @@ def check_obstacles(
     report: CheckReport,
 ) -> None:
     """Every drone's closest approach to every obstacle's centre against its radius, into
-    ``report`` (an obstacle that does not fit the mission's dims: a problem)."""
+    ``report`` (an obstacle that does not fit the mission's dims: a problem). All obstacles in
+    one call of the minimiser: a cylinder's relative curve has its vertical axis zeroed."""
     n_drones, n_int, n1, dims = xs.shape
     e1 = bezier.elevation_matrix(1, n1 - 2)
+    kept, rels = [], []
     for ob in mission.obstacles:
         center, vel = vec(ob.center), vec(ob.velocity)
         kdim = 2 if (ob.type == "cylinder" or dims == 2) else dims
@@ -111,15 +113,24 @@ def check_obstacles(
             continue
         center, vel = center[:kdim], vel[:kdim]
         ends = np.stack([center + vel * edges[:-1, None], center + vel * edges[1:, None]], 1)
-        obst = e1 @ ends  # (I, N+1, k): c(t) is degree 1 in t, elevated (eq. 14)
-        rel = (xs[:, :, :, :kdim] - obst[None]).reshape(-1, n1, kdim)
-        grp = np.repeat(np.arange(n_drones), n_int)
-        ivl = np.tile(np.arange(n_int), n_drones)
-        dist, low, t = separation(rel, edges, tol, grp, n_drones, ivl)
+        obst = np.zeros((n_int, n1, dims))
+        obst[..., :kdim] = e1 @ ends  # (I, N+1, k): c(t) is degree 1 in t, elevated (eq. 14)
+        rel = xs - obst[None]
+        rel[..., kdim:] = 0.0  # an infinite vertical cylinder: only x and y count
+        kept.append(ob)
+        rels.append(rel.reshape(-1, n1, dims))
+    if not kept:
+        return
+    n_groups = len(kept) * n_drones  # group o * D + q: obstacle o, drone q
+    grp = np.repeat(np.arange(n_groups), n_int)
+    ivl = np.tile(np.arange(n_int), n_groups)
+    dist, low, t = separation(np.concatenate(rels), edges, tol, grp, n_groups, ivl)
+    for o, ob in enumerate(kept):
         radius = float(ob.radius)
         for q in range(n_drones):
-            d, lb = float(dist[q]), float(low[q])
+            g = o * n_drones + q
+            d, lb = float(dist[g]), float(low[g])
             ok = bool(d >= radius and lb >= radius - tol)
             report.pairs.append(
-                PairResult(ids[q], str(ob.id), "obstacle", d, lb, float(t[q]), radius, ok)
+                PairResult(ids[q], str(ob.id), "obstacle", d, lb, float(t[g]), radius, ok)
             )
