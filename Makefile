@@ -30,12 +30,12 @@ test: $(STAMP)
 test-large: $(STAMP)
 	$(BIN)/python -m pytest -q -m large
 
-# The planner's table, then ours against the baselines (nlp, grid:1, ipopt; the ipopt one
-# needs the bench extra, installed here).
+# Every method and constraint strategy on the paper's examples and random fleets of 2 to 500
+# drones, in one process: writes its section of docs/benchmarks.md and the pictures in
+# docs/img/ (the ipopt baseline needs the bench extra, installed here).
 bench: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[bench]'
-	$(BIN)/python scripts/bench_planner.py
-	$(BIN)/python scripts/bench_baselines.py
+	$(BIN)/python scripts/bench_all.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .hypothesis out
