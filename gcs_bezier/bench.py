@@ -15,19 +15,15 @@ import platform
 import statistics
 import sys
 import time
-from pathlib import Path
 from typing import Any
 
+from .example_missions import examples_dir
 from .mission import MissionError, load_mission
 from .planner.fleet import plan_mission
 from .planner.scp import SOLVERS
 
 DEFAULT_STRATEGIES = ("hull", "elevate:4", "subdivide:4", "subdivide:8", "adaptive")
 EXAMPLES = ("paper_ex1_two_drones", "paper_ex2_five_drones", "swap16", "swap50")
-
-
-def examples_dir() -> Path:
-    return Path(__file__).resolve().parents[1] / "examples"
 
 
 def machine() -> dict[str, Any]:

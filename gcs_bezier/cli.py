@@ -1,7 +1,9 @@
-"""Command line: ``gcs-bezier plan | check | bench | demo | fly | report``.
+"""Command line: ``gcs-bezier plan | check | bench | demo | fly | report | export``.
 
 Exit statuses: :data:`EXIT_CODES`, the one table both ``--help`` texts print (``fly`` adds
-3 to 6 to the planner's 0, 1, 2 and 130). A plan that is not certified is never written.
+3 to 6 to the planner's 0, 1, 2 and 130), and :func:`exit_status`, the one place an error
+becomes one. A plan that is not certified is never written. The demo harness is
+:mod:`gcs_bezier.demo`.
 """
 
 from __future__ import annotations
@@ -9,49 +11,36 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import secrets
 import sys
 import textwrap
 from collections.abc import Sequence
 from importlib import metadata
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, TextIO
+from typing import TYPE_CHECKING, Any
 
-from .mission import MissionError, load_mission, parse_constraints
-from .plan import Plan, PlanFormatError
+from .cli_common import (
+    Rejected,
+    certify,
+    check_plot_format,
+    err,
+    print_summary,
+    save_outputs,
+    say_no_plan,
+    summary_lines,
+    writable_target,
+    write_atomically,
+)
+from .demo import DEMO_MODEL, DEMO_OUT, DEMO_SPEED, SCENARIOS
+from .errors import GcsBezierError, UsageError
+from .mission import load_mission, parse_constraints
+from .plan import Plan
 
 if TYPE_CHECKING:
-    from .checker import CheckReport
     from .mission import Mission
+    from .service import FlightConfig
 
 PROG = "gcs-bezier"
 SOLVERS = ("auto", "daqp", "piqp", "osqp")
-EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
-DEMO_MISSION = EXAMPLES / "paper_ex2_five_drones.yaml"
-DEMO_OUT = Path("out") / "demo"
-#: sim seconds per wall second of the demo's mock fleet
-DEMO_SPEED = 3.0
-#: m: largest ground-truth distance from the goal at the end of the demo
-DEMO_ARRIVAL_TOLERANCE = 0.5
-#: wall s: the demo gives up after this long
-DEMO_TIMEOUT = 120.0
-#: the demo's mock vehicle model: the one fitted to real PX4 SITL flights
-DEMO_MODEL = "px4"
-#: ``demo --scenario``: the mission flown, what the demo sets in it where it says nothing, and
-#: its speed factor
-SCENARIOS: dict[str, tuple[Path, dict[str, Any], float]] = {
-    "paper-ex2": (DEMO_MISSION, {}, DEMO_SPEED),
-    # example 1 has no origin, and its corridor leaves about 0.5 m on every distance: e = 0.3.
-    # Its walker2 must be replanned for within about 0.9 s of mission time; a replan's lead
-    # (wall time to plan, times the speed factor, and PX4's 0.3 s setpoint lead) on a busy
-    # machine filled it at 3x, and once at 2x: real time, as the paper flies it
-    "paper-ex1": (
-        EXAMPLES / "paper_ex1_two_drones.yaml",
-        {"origin": {"lat": 47.397742, "lon": 8.545594, "alt": 488.0}, "tracking_tolerance": 0.3},
-        1.0,
-    ),
-}
-
 EXIT_OK, EXIT_NO_PLAN, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 #: ``fly`` only (the same numbers as :mod:`gcs_bezier.service.config`, which a test compares)
 EXIT_NOT_READY, EXIT_ABORTED, EXIT_NOT_ARRIVED, EXIT_SAFETY = 3, 4, 5, 6
@@ -84,19 +73,11 @@ def _wrapped(text: str) -> str:
     return textwrap.fill(" ".join(text.split()), 78)
 
 
-class UsageError(Exception):
-    """Bad input from the user: printed as one message, exit status 2."""
-
-
 def _version() -> str:
     try:
         return metadata.version("gcs-bezier")
     except metadata.PackageNotFoundError:  # running from a source tree that is not installed
         return "unknown"
-
-
-def _err(message: str) -> None:
-    print(message, file=sys.stderr)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -129,7 +110,22 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
+    _add_plan_parser(sub)
+    _add_check_parser(sub)
+    sub.add_parser(
+        "bench",
+        help="run the planner benchmark (gcs-bezier bench --help for its options)",
+        add_help=False,
+    )
+    _add_demo_parser(sub)
+    _add_report_parser(sub)
+    _add_fly_parser(sub)
+    _add_export_parser(sub)
+    return parser
 
+
+def _add_plan_parser(sub: Any) -> None:
+    """The ``plan`` subcommand's arguments."""
     p = sub.add_parser(
         "plan",
         help="plan a mission, certify it, write the plan JSON",
@@ -160,6 +156,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
 
+
+def _add_check_parser(sub: Any) -> None:
+    """The ``check`` subcommand's arguments."""
     c = sub.add_parser(
         "check",
         help="check a plan JSON against its mission",
@@ -172,12 +171,9 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("plan", metavar="PLAN.json", help="plan file")
     c.add_argument("--mission", required=True, metavar="MISSION.yaml", help="mission file")
 
-    sub.add_parser(
-        "bench",
-        help="run the planner benchmark (gcs-bezier bench --help for its options)",
-        add_help=False,
-    )
 
+def _add_demo_parser(sub: Any) -> None:
+    """The ``demo`` subcommand's arguments (gcs_bezier/demo.py does the work)."""
     d = sub.add_parser(
         "demo",
         help="fly the five-drone example against the in-process mock fleet; write the report",
@@ -198,7 +194,8 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument(
         "--mission",
         metavar="MISSION.yaml",
-        help="mission to fly (default: the scenario's, from the examples/ of the source tree)",
+        help="mission to fly (default: the scenario's, from the example missions installed "
+        "with the package)",
     )
     d.add_argument(
         "--scenario",
@@ -226,10 +223,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         metavar="F",
         help=f"sim seconds per wall second of the mock fleet (default: {DEMO_SPEED:g}; "
-        "paper-ex1: 2)",
+        f"paper-ex1: {SCENARIOS['paper-ex1'].speed:g})",
     )
     _add_http_args(d)
 
+
+def _add_report_parser(sub: Any) -> None:
+    """The ``report`` subcommand's arguments."""
     r = sub.add_parser(
         "report",
         help="turn a flight log (fly --log DIR) into report.png and summary.txt",
@@ -247,9 +247,6 @@ def build_parser() -> argparse.ArgumentParser:
         help="mission flown, for its safety distance R (default: DIR/mission.yaml, else the "
         "log's summary)",
     )
-    _add_fly_parser(sub)
-    _add_export_parser(sub)
-    return parser
 
 
 def _positive_float(text: str) -> float:
@@ -316,6 +313,15 @@ def _add_fly_parser(sub: Any) -> None:
         "(DIR/mission.yaml) and the certified plan (DIR/plan.json): what gcs-bezier report DIR "
         "reads; and every link's frames as DIR/flight.tlog (MAVProxy / QGroundControl replay)",
     )
+    _add_fly_traffic_args(f)
+    _add_fly_policy_args(f)
+    _add_fly_link_args(f)
+    _add_ground_args(f)
+    _add_http_args(f)
+
+
+def _add_fly_traffic_args(f: argparse.ArgumentParser) -> None:
+    """``fly``'s obstacles and traffic in flight, replanning, and a sped-up mock's factor."""
     f.add_argument(
         "--obstacle-feed",
         metavar="HOST:PORT",
@@ -358,6 +364,10 @@ def _add_fly_parser(sub: Any) -> None:
         metavar="F",
         help="sim seconds per wall second, for a sped-up sitl_mock (default: %(default)s)",
     )
+
+
+def _add_fly_policy_args(f: argparse.ArgumentParser) -> None:
+    """``fly``'s flight policy: what the mission file says, overridden."""
     policy = "default: the mission's, else %s"
     f.add_argument(
         "--on-arrival",
@@ -394,6 +404,10 @@ def _add_fly_parser(sub: Any) -> None:
         metavar="M",
         help="hold the fleet when a drone is this far off its plan (" + policy % "1.5" + ")",
     )
+
+
+def _add_fly_link_args(f: argparse.ArgumentParser) -> None:
+    """``fly``'s links: signing, the connection timeout, how far a drone's origin may be."""
     f.add_argument(
         "--signing-key-file",
         metavar="FILE",
@@ -421,8 +435,6 @@ def _add_fly_parser(sub: Any) -> None:
         help="refuse a drone whose origin is farther than this from the mission origin "
         "(default: %(default)s)",
     )
-    _add_ground_args(f)
-    _add_http_args(f)
 
 
 def _http_address(text: str) -> str:
@@ -507,9 +519,9 @@ def cmd_fly(args: argparse.Namespace) -> int:
     """``gcs-bezier fly``: the flight service (gcs_bezier.service)."""
     import asyncio
 
-    from .service import FlightConfig, fly_mission
+    from .service import fly_mission
 
-    mission = _load_mission(args.mission)
+    mission = load_mission(args.mission)
     if args.stream_rate is not None and args.stream_rate > 100:
         raise UsageError(f"--stream-rate: at most 100 Hz (got {args.stream_rate:g})")
     if args.replan_drift is not None and not args.replan_drift < 1.0:
@@ -521,10 +533,32 @@ def cmd_fly(args: argparse.Namespace) -> int:
         raise UsageError("--forward-trust needs --forward and a signing key")
     plan_out = Path(args.plan_out) if args.plan_out else None
     if plan_out is not None:
-        _writable_target(plan_out, "plan")
+        writable_target(plan_out, "plan")
     if args.log:
         _keep_mission(Path(args.mission), Path(args.log))
-    config = FlightConfig(
+    config = _flight_config(args, key, allow_unsigned)
+    try:
+        result = asyncio.run(fly_mission(mission, config, handle_signals=True, status=True))
+    except asyncio.CancelledError:
+        err(f"{PROG}: interrupted")
+        return EXIT_INTERRUPTED
+    out = sys.stdout if result.ok else sys.stderr
+    print("\n".join(result.lines(float(mission.limits.safety_distance))), file=out)
+    targets = [plan_out] if plan_out is not None else []
+    targets += [Path(args.log) / FLIGHT_PLAN_NAME] if args.log else []
+    if result.plan is not None:
+        for path in targets:
+            _save_flight_plan(result.plan, path)
+    return result.status
+
+
+def _flight_config(
+    args: argparse.Namespace, key: bytes | None, allow_unsigned: bool
+) -> FlightConfig:
+    """The :class:`~gcs_bezier.service.FlightConfig` of ``fly``'s options."""
+    from .service import FlightConfig
+
+    return FlightConfig(
         on_arrival=args.on_arrival,
         on_abort=args.on_abort,
         on_link_return=args.on_link_return,
@@ -553,19 +587,6 @@ def cmd_fly(args: argparse.Namespace) -> int:
         http=args.http,
         http_control=args.http_control,
     )
-    try:
-        result = asyncio.run(fly_mission(mission, config, handle_signals=True, status=True))
-    except asyncio.CancelledError:
-        _err(f"{PROG}: interrupted")
-        return EXIT_INTERRUPTED
-    out = sys.stdout if result.ok else sys.stderr
-    print("\n".join(result.lines(float(mission.limits.safety_distance))), file=out)
-    targets = [plan_out] if plan_out is not None else []
-    targets += [Path(args.log) / FLIGHT_PLAN_NAME] if args.log else []
-    if result.plan is not None:
-        for path in targets:
-            _save_flight_plan(result.plan, path)
-    return result.status
 
 
 #: what ``fly --log DIR`` keeps beside the flight log (``report`` reads the mission)
@@ -581,7 +602,7 @@ def _keep_mission(mission: Path, log_dir: Path) -> None:
         log_dir.mkdir(parents=True, exist_ok=True)
         if target.exists() and target.samefile(mission):
             return
-        _write_atomically(target, lambda tmp: shutil.copyfile(mission, tmp))
+        write_atomically(target, lambda tmp: shutil.copyfile(mission, tmp))
     except OSError as exc:
         raise UsageError(
             f"{log_dir}: cannot keep the mission there ({exc.strerror or exc})"
@@ -591,111 +612,11 @@ def _keep_mission(mission: Path, log_dir: Path) -> None:
 def _save_flight_plan(plan: Plan, path: Path) -> None:
     """Write the plan the flight certified; a failure is said, not fatal (the flight is over)."""
     try:
-        _write_atomically(path, plan.save)
+        write_atomically(path, plan.save)
     except OSError as exc:
-        _err(f"{PROG}: cannot write the plan to {path}: {exc.strerror or exc}")
+        err(f"{PROG}: cannot write the plan to {path}: {exc.strerror or exc}")
         return
     print(f"plan: {path}")
-
-
-# ---------------------------------------------------------------------------------------------
-# Output
-# ---------------------------------------------------------------------------------------------
-
-
-def _num(x: Any, fmt: str, unit: str = "") -> str:
-    if x is None or (isinstance(x, float) and not math.isfinite(x)):
-        return "n/a"
-    return f"{x:{fmt}}{unit}"
-
-
-def summary_lines(
-    mission: Mission, plan: Plan, report: CheckReport, source: str | None = None
-) -> list[str]:
-    """The plain-text summary of a certified (or rejected) plan, one ``label  value`` a line.
-
-    ``mission`` is the mission as given (R is its safety distance); with a tracking budget
-    e > 0 (from the report, else the plan) a ``certified`` line says R + 2e and the margins.
-    """
-    stats = plan.stats
-    r = float(mission.limits.safety_distance)
-    cert = report.certified if report.certified is not None else plan.certified
-    e = cert.tracking_tolerance if cert is not None else 0.0
-    duration = _num(plan.t_end, ".3f", " s")
-    if mission.planner.min_time:
-        duration += " (minimum time)"
-    seconds = stats.get("solve_time_s")
-    solve = _num(seconds * 1000 if isinstance(seconds, int | float) else None, ".1f", " ms")
-    details = []
-    if stats.get("iterations") is not None:
-        details.append(f"{stats['iterations']} iterations")
-    if stats.get("constraints"):
-        details.append(f"constraints {stats['constraints']}")
-    if stats.get("solver"):
-        details.append(f"solver {stats['solver']}")
-    if details:
-        solve += f" ({', '.join(details)})"
-    n = len(plan.trajectories)
-    if n >= 2:
-        sep = f"{_num(report.min_separation, '.3f', ' m')} (R = {r:g} m)"
-    else:
-        sep = "n/a (one drone)"
-    if mission.obstacles:
-        clear = f"{_num(report.min_obstacle_clearance, '.3f', ' m')} ({len(mission.obstacles)} "
-        clear += "obstacle" + ("s" if len(mission.obstacles) != 1 else "")
-        clear += ", beyond radius + e)" if e > 0 else ")"
-    else:
-        clear = "n/a (no obstacles)"
-    rows = [
-        ("mission", mission.name + (f" ({source})" if source else "")),
-        ("drones", str(n)),
-        ("duration", duration),
-        ("solve time", solve),
-        ("min separation", sep),
-    ]
-    if cert is not None and e > 0:
-        certified = f"separation >= {cert.separation:g} m = R {cert.safety_distance:g} m + 2e "
-        certified += f"(e = {e:g} m)" + (", obstacle radii + e" if mission.obstacles else "")
-        certified += ", geofence shrunk by e" if mission.geofence is not None else ""
-        rows.append(("certified", certified))
-    rows += [
-        ("min obstacle clearance", clear),
-    ]
-    if mission.geofence is not None:
-        box = "min [" + ", ".join(f"{x:g}" for x in mission.geofence.min) + "], max ["
-        box += ", ".join(f"{x:g}" for x in mission.geofence.max) + "]"
-        worst = report.worst_geofence
-        if worst is None:
-            fence = f"n/a (box {box})"
-        else:
-            fence = f"{_num(worst.margin, '.3f', ' m')} to the walls at worst (drone "
-            fence += f"{worst.drone}, axis {'xyz'[worst.axis]}; box {box}"
-            fence += f" shrunk by e = {e:g} m)" if e > 0 else ")"
-        rows.append(("geofence margin", fence))
-    rows += [
-        ("cost", _num(stats.get("cost"), ".6g")),
-        ("verdict", "CERTIFIED" if report.ok else report.verdict()),
-    ]
-    width = max(len(k) for k, _ in rows)
-    return [f"{k:<{width}}  {v}" for k, v in rows]
-
-
-def _print_summary(lines: list[str], out: TextIO | None = None) -> None:
-    out = out or sys.stdout
-    print("\n".join(lines), file=out)
-
-
-# ---------------------------------------------------------------------------------------------
-# Helpers
-# ---------------------------------------------------------------------------------------------
-
-
-def _shown(path: Path) -> str:
-    """``path`` relative to the current directory when it is below it, else as given."""
-    try:
-        return str(path.resolve().relative_to(Path.cwd().resolve()))
-    except ValueError:
-        return str(path)
 
 
 def _signing(args: argparse.Namespace, mission: Mission) -> tuple[bytes | None, bool]:
@@ -719,109 +640,6 @@ def _signing(args: argparse.Namespace, mission: Mission) -> tuple[bytes | None, 
         raise UsageError(f"{what}: {exc}") from None
 
 
-def _load_mission(path: str) -> Mission:
-    try:
-        return load_mission(path)
-    except MissionError as exc:
-        raise UsageError(str(exc)) from None
-
-
-def _writable_target(path: Path, what: str) -> None:
-    """Fail early (before planning) if ``path`` cannot be written."""
-    parent = path.parent if str(path.parent) else Path(".")
-    if path.is_dir():
-        raise UsageError(f"{path}: is a directory; give a file name for the {what}")
-    if not parent.is_dir():
-        raise UsageError(f"{path}: directory {parent} does not exist (for the {what})")
-    if not os.access(parent, os.W_OK):
-        raise UsageError(f"{path}: cannot write into {parent} (for the {what})")
-
-
-def _check_plot_format(path: Path) -> None:
-    from .plot import supported_formats
-
-    ext = path.suffix.lower().lstrip(".")
-    formats = supported_formats()
-    if ext not in formats:
-        known = ", ".join(sorted(formats))
-        raise UsageError(f"{path}: cannot draw a plot in format {ext or '(none)'!r}; use {known}")
-
-
-def _write_atomically(path: Path, write: Any) -> None:
-    """``write(tmp_path)`` then rename over ``path``: a reader never sees half a file, and a
-    failure leaves an existing ``path`` untouched. The temporary file keeps the extension (the
-    plot format follows it) and is created by ``write`` with the usual permissions."""
-    tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}-{secrets.token_hex(4)}{path.suffix}")
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-
-
-def _plan(
-    mission: Mission, constraints: str | None, solver: str
-) -> tuple[Plan | None, CheckReport | None, str, list[str]]:
-    """Plan and certify; ``(plan, report, reason, hints)`` with ``plan`` None unless certified."""
-    from .planner.fleet import plan_mission
-
-    result = plan_mission(mission, constraints=constraints, solver=solver)
-    if result.certified and result.plan is not None and result.report is not None:
-        result.plan.stats.setdefault("solver", solver)
-        return result.plan, result.report, "", []
-    reason = result.reason or "the planner returned no certified plan"
-    return None, result.report, reason, list(result.hints)
-
-
-def _report_no_plan(reason: str, hints: list[str]) -> int:
-    _err(f"no plan: {reason}")
-    for hint in hints:
-        _err(f"  hint: {hint}")
-    return EXIT_NO_PLAN
-
-
-class _Rejected(Exception):
-    """The plan read back from its file is not certified (it is then not written)."""
-
-    def __init__(self, report: CheckReport) -> None:
-        super().__init__(report.verdict())
-        self.report = report
-
-
-def _save_outputs(
-    plan: Plan,
-    mission: Mission,
-    report: CheckReport,
-    plan_path: Path,
-    plot_path: Path | None,
-) -> CheckReport:
-    """Write the plan (and the plot); returns the checker's report on the file as written.
-
-    The plan goes to a temporary file that is read back and checked afresh before it replaces
-    ``plan_path``, so what lands on disk is certified, not just what was in memory.
-    """
-    from .checker import check_plan
-
-    reread: list[CheckReport] = []
-
-    def save_checked(tmp: Path) -> None:
-        plan.save(tmp)
-        reread.append(check_plan(Plan.load(tmp), mission))
-        if not reread[-1].ok:
-            raise _Rejected(reread[-1])
-
-    try:
-        _write_atomically(plan_path, save_checked)
-        if plot_path is not None:
-            from .plot import plot_plan
-
-            _write_atomically(plot_path, lambda p: plot_plan(plan, mission, p, report))
-    except OSError as exc:
-        raise UsageError(f"cannot write output: {exc.strerror or exc} ({exc.filename})") from None
-    return reread[-1]
-
-
 # ---------------------------------------------------------------------------------------------
 # Commands
 # ---------------------------------------------------------------------------------------------
@@ -829,26 +647,28 @@ def _save_outputs(
 
 def cmd_plan(args: argparse.Namespace) -> int:
     """``gcs-bezier plan``: plan, certify, write."""
-    mission = _load_mission(args.mission)
+    mission = load_mission(args.mission)
     out = Path(args.output) if args.output else Path(f"{Path(args.mission).stem}.plan.json")
     plot = Path(args.plot) if args.plot else None
-    _writable_target(out, "plan")
+    writable_target(out, "plan")
     if plot is not None:
-        _check_plot_format(plot)
-        _writable_target(plot, "plot")
-    plan, report, reason, hints = _plan(mission, args.constraints, args.solver)
+        check_plot_format(plot)
+        writable_target(plot, "plot")
+    plan, report, reason, hints = certify(mission, args.constraints, args.solver)
     if plan is None or report is None:
-        return _report_no_plan(reason, hints)
+        say_no_plan(reason, hints)
+        return EXIT_NO_PLAN
     try:
-        _save_outputs(plan, mission, report, out, plot)
-    except _Rejected as exc:
-        return _report_no_plan(f"the plan as written to a file fails the check: {exc}", [])
+        save_outputs(plan, mission, report, out, plot)
+    except Rejected as exc:
+        say_no_plan(f"the plan as written to a file fails the check: {exc}", [])
+        return EXIT_NO_PLAN
     if not args.quiet:
         lines = summary_lines(mission, plan, report, args.mission)
         lines.append(f"{'plan':<22}  {out}")
         if plot is not None:
             lines.append(f"{'plot':<22}  {plot}")
-        _print_summary(lines)
+        print_summary(lines)
     return EXIT_OK
 
 
@@ -856,20 +676,17 @@ def cmd_check(args: argparse.Namespace) -> int:
     """``gcs-bezier check``: the exact checker's report; exit 0 if certified."""
     from .checker import check_plan
 
-    try:
-        plan = Plan.load(args.plan)
-    except PlanFormatError as exc:
-        raise UsageError(str(exc)) from None
-    mission = _load_mission(args.mission)
+    plan = Plan.load(args.plan)
+    mission = load_mission(args.mission)
     if plan.mission and plan.mission != mission.name:
-        _err(
+        err(
             f"warning: the plan was made for mission {plan.mission!r}, "
             f"checking it against {mission.name!r}"
         )
     report = check_plan(plan, mission)
     made, now = plan.certified, report.certified
     if made is not None and now is not None and made.separation != now.separation:
-        _err(
+        err(
             f"warning: the plan was certified for separation {made.separation:g} m (R "
             f"{made.safety_distance:g} m, e = {made.tracking_tolerance:g} m), checking it for "
             f"{now.separation:g} m (R {now.safety_distance:g} m, e = {now.tracking_tolerance:g} m)"
@@ -912,17 +729,14 @@ def cmd_export(args: argparse.Namespace) -> int:
     """``gcs-bezier export``: write the Skybrush show if its conversion is certified."""
     from .skyc import SkycExportError, export_skyc
 
-    try:
-        plan = Plan.load(args.plan)
-    except PlanFormatError as exc:
-        raise UsageError(str(exc)) from None
-    mission = _load_mission(args.mission)
+    plan = Plan.load(args.plan)
+    mission = load_mission(args.mission)
     out = Path(args.output)
-    _writable_target(out, "show file")
+    writable_target(out, "show file")
     try:
         done = export_skyc(plan, mission, out, args.tolerance)
     except SkycExportError as exc:
-        _err(f"not exported: {exc}")
+        err(f"not exported: {exc}")
         return EXIT_NO_PLAN
     if not args.quiet:
         print(
@@ -943,225 +757,34 @@ def cmd_bench(argv: list[str]) -> int:
         code = exc.code
         return code if isinstance(code, int) else (0 if code is None else EXIT_USAGE)
     except NotImplementedError:
-        _err(f"{PROG} bench: the benchmark is not available in this version")
+        err(f"{PROG} bench: the benchmark is not available in this version")
         return EXIT_NO_PLAN
     return int(status or 0)
 
 
-def run_demo(out_dir: Path, mission_path: Path) -> int:
-    """Plan ``mission_path``, certify, write ``plan.json`` and ``plan.png`` into ``out_dir``."""
-    mission = _load_mission(str(mission_path))
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UsageError(f"{out_dir}: cannot create directory ({exc.strerror or exc})") from None
-    plan_path, plot_path = out_dir / "plan.json", out_dir / "plan.png"
-    _writable_target(plan_path, "plan")
-    plan, report, reason, hints = _plan(mission, None, "auto")
-    if plan is None or report is None:
-        return _report_no_plan(reason, hints)
-    try:
-        reread = _save_outputs(plan, mission, report, plan_path, plot_path)
-    except _Rejected as exc:
-        return _report_no_plan(f"the plan as written to a file fails the check: {exc}", [])
-    lines = summary_lines(mission, plan, report, _shown(mission_path))
-    _print_summary(lines)
-    print(f"\nchecker on {plan_path}, read back from the file: {reread.verdict()}")
-    print(f"plan: {plan_path}")
-    print(f"plot: {plot_path}")
-    return EXIT_OK if reread.ok else EXIT_NO_PLAN
-
-
-def fly_demo(
-    out_dir: Path,
-    mission_path: Path,
-    speed_factor: float = DEMO_SPEED,
-    model: str = DEMO_MODEL,
-    defaults: dict[str, Any] | None = None,
-    http: str | None = None,
-    http_control: bool = False,
-) -> int:
-    """Fly ``mission_path`` against an in-process mock fleet; log, report and verdict.
-    ``defaults``: the scenario's ``origin`` and ``tracking_tolerance`` where the mission has
-    none; ``http``: the live view's address (``fly --http``)."""
-    import asyncio
-
-    import yaml
-
-    from .mission import mission_to_dict, parse_mission
-    from .planar import lift_planar
-    from .report import MISSION_NAME, ReportError, make_report
-    from .service import FlightConfig, fly_mission
-
-    base = _with_defaults(_load_mission(str(mission_path)), defaults or {})
-    if base.origin is None:
-        raise UsageError(f"{mission_path}: the demo needs a mission with an origin")
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UsageError(f"{out_dir}: cannot create directory ({exc.strerror or exc})") from None
-    n = len(base.drones)
-    from sitl_mock import free_port_block, min_separation
-
-    try:
-        port = free_port_block(n)
-    except OSError as exc:
-        raise UsageError(f"demo: {exc}") from None
-    data = mission_to_dict(base)
-    if "max_tracking_error" not in base.model_fields_set:
-        data.pop("max_tracking_error", None)  # the tracking budget e is the limit then
-    for i, d in enumerate(data["drones"]):  # the mock's vehicle i: system id i + 1, port + i
-        d["link"] = f"udpin://127.0.0.1:{port + i}"
-        d["system_id"] = i + 1
-    mission = parse_mission(data, f"{mission_path} (links to the mock fleet)")
-    try:
-        (out_dir / MISSION_NAME).write_text(yaml.safe_dump(data, sort_keys=False))
-    except OSError as exc:
-        raise UsageError(f"{out_dir}: cannot write ({exc.strerror or exc})") from None
-    o = base.origin
-    origin = (float(o.lat), float(o.lon), float(o.alt))
-    r = float(mission.limits.safety_distance)
-    print(
-        f"demo: {n} mock vehicles ({model} model) on 127.0.0.1:{port}..{port + n - 1}, speed "
-        f"factor {speed_factor:g}; flying {_shown(mission_path)}",
-        flush=True,
-    )
-
-    async def flight() -> tuple[Any, float | None, list[float | None]]:
-        from sitl_mock import MockFleet
-
-        # a 4 m ground grid: the drones take off vertically R + 2e apart (R 2 m, e 0.6 m)
-        async with MockFleet(
-            n, speed_factor=speed_factor, base_port=port, origin=origin, model=model,
-            spawn="grid:4",
-        ) as fleet:  # fmt: skip
-            rec = fleet.record(rate=50)
-            try:
-                result = await fly_mission(
-                    mission,
-                    FlightConfig(
-                        speed_factor=speed_factor,
-                        connect_timeout=10.0,
-                        log_dir=out_dir,
-                        clamp_limits=True,  # the paper's limits exceed PX4's defaults
-                        http=http,
-                        http_control=http_control,
-                    ),
-                    say=lambda line: print(line, flush=True),
-                )
-            finally:
-                rec.close()
-            truth_sep = min_separation(rec.rows, n)
-            final = {row.sysid: row for row in fleet.truth()}
-            arrival: list[float | None] = []
-            for i, d in enumerate(lift_planar(mission, mission.takeoff_altitude).drones):
-                row = final.get(i + 1)
-                pos = None if row is None else (row.north, row.east, row.down)
-                arrival.append(None if pos is None else math.dist(pos, d.goal.position))
-            return result, truth_sep, arrival
-
-    async def bounded() -> tuple[Any, float | None, list[float | None]]:
-        return await asyncio.wait_for(flight(), DEMO_TIMEOUT)
-
-    try:
-        result, truth_sep, arrival = asyncio.run(bounded())
-    except TimeoutError:
-        _err(f"demo: FAILED: the flight did not finish within {DEMO_TIMEOUT:g} s")
-        return EXIT_NO_PLAN
-    print("\n".join(result.lines(r)))
-    try:
-        _, lines = make_report(out_dir, str(out_dir / MISSION_NAME))
-    except ReportError as exc:
-        _err(f"demo: no report: {exc}")
-        lines = []
-    if lines:
-        print("\nreport (from the flight log):")
-        print("\n".join(lines))
-    floor = r
-    e = result.tracking_tolerance
-    print("\nseparation, side by side:")
-    if e is not None:
-        print(f"  certified by the plan   >= {r + 2 * e:.3f} m  (R {r:g} m + 2e, e = {e:g} m)")
-    measured = "n/a" if result.min_separation is None else f"{result.min_separation:.3f} m"
-    print(f"  measured (telemetry)    {measured}")
-    sep_text = "n/a" if truth_sep is None else f"{truth_sep:.3f} m"
-    print(f"  ground truth (the mock) {sep_text}  (must be >= R = {r:g} m)")
-    print("\nground truth (the mock's true states, fleet frame about the mission origin):")
-    for d, err in zip(mission.drones, arrival, strict=True):
-        print(f"  {d.id}: final distance to goal " + ("n/a" if err is None else f"{err:.3f} m"))
-    print(f"flight log: {out_dir / 'flight.jsonl'}\nreport: {out_dir / 'report.png'}")
-    reasons = []
-    if not result.ok:
-        reasons.append(f"the flight failed (exit {result.status}): {result.reason}")
-    far = [
-        d.id
-        for d, err in zip(mission.drones, arrival, strict=True)
-        if err is None or err > DEMO_ARRIVAL_TOLERANCE
-    ]
-    if far:
-        reasons.append(f"not within {DEMO_ARRIVAL_TOLERANCE:g} m of the goal: {', '.join(far)}")
-    if n >= 2 and (truth_sep is None or truth_sep < floor):
-        reasons.append(f"ground-truth min separation {sep_text} < R = {r:g} m")
-    if not lines:
-        reasons.append("no report")
-    if reasons:
-        _err("demo: FAILED: " + "; ".join(reasons))
-        return EXIT_NO_PLAN
-    print(
-        f"demo: OK: every drone within {DEMO_ARRIVAL_TOLERANCE:g} m of its goal, ground-truth "
-        f"min separation {sep_text} >= {floor:g} m"
-    )
-    return EXIT_OK
-
-
 def cmd_demo(args: argparse.Namespace) -> int:
     """``gcs-bezier demo``: what ``make demo`` runs (a flight; ``--plan-only``: a plan)."""
-    scenario, defaults, speed = SCENARIOS[args.scenario]
-    if args.mission is None and not scenario.is_file():
-        raise UsageError(
-            f"{scenario}: the demo mission is not there (the examples/ folder of the source "
-            "tree); pass --mission MISSION.yaml"
-        )
-    mission = Path(args.mission) if args.mission else scenario
+    from .demo import fly_demo, plan_demo, scenario_mission
+
+    scenario = SCENARIOS[args.scenario]
+    mission = Path(args.mission) if args.mission else scenario_mission(args.scenario)
     if args.plan_only:
-        return run_demo(Path(args.out), mission)
-    speed = args.speed_factor if args.speed_factor is not None else speed
+        return EXIT_OK if plan_demo(Path(args.out), mission) else EXIT_NO_PLAN
+    speed = args.speed_factor if args.speed_factor is not None else scenario.speed
     if args.http_control and not args.http:
         raise UsageError("--http-control needs --http HOST:PORT")
-    return fly_demo(
-        Path(args.out), mission, speed, args.model, defaults, args.http, args.http_control
+    ok = fly_demo(
+        Path(args.out), mission, speed, args.model, scenario.defaults, args.http, args.http_control
     )
-
-
-def _with_defaults(mission: Mission, defaults: dict[str, Any]) -> Mission:
-    """``mission`` with a scenario's ``origin`` and ``tracking_tolerance`` where it has none."""
-    from .mission import mission_to_dict, parse_mission
-
-    data = mission_to_dict(mission)
-    missing, used = [], []
-    if mission.origin is None and "origin" in defaults:
-        data["origin"] = defaults["origin"]
-        missing.append("origin")
-        used.append("origin {lat}, {lon}, {alt} m".format(**defaults["origin"]))
-    if mission.limits.tracking_tolerance is None and "tracking_tolerance" in defaults:
-        data["limits"]["tracking_tolerance"] = defaults["tracking_tolerance"]
-        missing.append("tracking budget")
-        used.append(f"tracking budget e = {defaults['tracking_tolerance']:g} m")
-    if not missing:
-        return mission
-    print(f"demo: the mission gives no {' and no '.join(missing)}: using {'; '.join(used)}")
-    return parse_mission(data, mission.name)
+    return EXIT_OK if ok else EXIT_NO_PLAN
 
 
 def cmd_report(args: argparse.Namespace) -> int:
     """``gcs-bezier report DIR``: report.png and summary.txt from DIR/flight.jsonl."""
-    from .report import ReportError, make_report
+    from .report import make_report
 
-    try:
-        _, lines = make_report(args.dir, args.mission)
-    except ReportError as exc:
-        raise UsageError(str(exc)) from None
-    _print_summary(lines)
+    _, lines = make_report(args.dir, args.mission)
+    print_summary(lines)
     return EXIT_OK
 
 
@@ -1192,15 +815,49 @@ def main(argv: Sequence[str] | None = None) -> int:
         status = commands[args.command](args)
         sys.stdout.flush()  # a closed output pipe shows up here, not at interpreter exit
         return status
-    except UsageError as exc:
-        _err(str(exc))
-        return EXIT_USAGE
+    except GcsBezierError as exc:  # bad input, or what a command could not do: one message
+        err(str(exc))
+        return exit_status(exc)
     except KeyboardInterrupt:
-        _err(f"{PROG}: interrupted")
+        err(f"{PROG}: interrupted")
         return EXIT_INTERRUPTED
     except BrokenPipeError:
         _silence_stdout()
         return EXIT_PIPE
+
+
+#: each kind of error a command lets through (module.class) and its exit status, the first
+#: match winning; any other project error: the command could not do its work
+ERROR_STATUSES: tuple[tuple[str, int], ...] = (
+    *(
+        (f"gcs_bezier.{kind}", EXIT_USAGE)
+        for kind in (
+            "errors.UsageError",
+            "mission.MissionError",
+            "plan.PlanFormatError",
+            "limits.FileTooLarge",
+            "report.ReportError",
+            "link.errors.LinkError",
+            "frames.FrameError",
+            "service.fence.GeofenceUnusable",
+            "example_missions.ExamplesMissing",
+        )
+    ),
+    ("gcs_bezier.skyc.SkycExportError", EXIT_NO_PLAN),
+    ("gcs_bezier.cli_common.Rejected", EXIT_NO_PLAN),
+)
+
+
+def exit_status(exc: GcsBezierError) -> int:
+    """The exit status of ``exc``, an error a command let through: the one mapping from the
+    project's exceptions to exit statuses (:data:`ERROR_STATUSES`). A kind whose module was
+    never imported is skipped, not imported (some are slow to): ``exc`` cannot be one."""
+    for qualified, status in ERROR_STATUSES:
+        module, _, name = qualified.rpartition(".")
+        kind = getattr(sys.modules.get(module), name, None)
+        if isinstance(kind, type) and isinstance(exc, kind):
+            return status
+    return EXIT_NO_PLAN
 
 
 def _silence_stdout() -> None:

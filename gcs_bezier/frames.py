@@ -55,6 +55,8 @@ from typing import NamedTuple, TypeAlias
 
 import numpy as np
 
+from .errors import GcsBezierError
+
 __all__ = [
     "DroneMap",
     "EARTH_RADIUS",
@@ -81,7 +83,7 @@ PROJECTIONS = ("px4", "ardupilot")
 ArrayLike: TypeAlias = np.ndarray | float | Sequence[float] | Sequence[Sequence[float]]
 
 
-class FrameError(ValueError):
+class FrameError(GcsBezierError, ValueError):
     """A drone's frame cannot be used: origin unknown, invalid or too far from the fleet's."""
 
 

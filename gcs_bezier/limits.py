@@ -11,6 +11,8 @@ import math
 import os
 from typing import Any
 
+from .errors import GcsBezierError
+
 #: bytes: a mission or plan file larger than this is refused before it is parsed
 MAX_FILE_BYTES = 10 * 1024 * 1024
 #: levels of nesting (lists and mappings, aliases expanded) in a mission or plan file
@@ -43,7 +45,7 @@ MAX_PROBLEM_BYTES = 1 << 30
 ROW_COPIES = 16
 
 
-class FileTooLarge(ValueError):
+class FileTooLarge(GcsBezierError, ValueError):
     """A file larger than :data:`MAX_FILE_BYTES` (not read then)."""
 
 

@@ -36,6 +36,7 @@ from pydantic import (
 from pydantic_core import ErrorDetails
 
 from . import limits as lim
+from .errors import GcsBezierError
 
 __all__ = [
     "CONSTRAINT_KINDS",
@@ -71,7 +72,7 @@ MAX_SUBDIVIDE = 64
 # --------------------------------------------------------------------------------------------
 
 
-class MissionError(ValueError):
+class MissionError(GcsBezierError, ValueError):
     """Bad mission input.
 
     ``str(err)`` is a human message, one problem per line, each naming the field path (and the

@@ -17,11 +17,12 @@ import numpy as np
 
 from . import bezier
 from . import limits as lim
+from .errors import GcsBezierError
 
 PLAN_FORMAT_VERSION = 1
 
 
-class PlanFormatError(ValueError):
+class PlanFormatError(GcsBezierError, ValueError):
     """A plan file that cannot be read; the message says where and why."""
 
 

@@ -45,6 +45,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
+from .errors import GcsBezierError
 from .link.telemetry import TelemetryState
 from .plan import Plan, PlanFormatError, min_pair_distance
 from .plot import (
@@ -82,7 +83,7 @@ FAR_AWAY = 1.0e9  # m: where a drone without telemetry at an instant is put, apa
 _R_IN_SUMMARY = re.compile(r"\(R = ([0-9.eE+-]+) m\)")
 
 
-class ReportError(Exception):
+class ReportError(GcsBezierError):
     """The log cannot be turned into a report; the message is one clear line."""
 
 

@@ -54,6 +54,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from . import bezier
+from .errors import GcsBezierError
 from .plan import BezierSegment, Plan, Trajectory
 
 if TYPE_CHECKING:
@@ -93,7 +94,7 @@ TRAJECTORY_VERSION = 1
 _FLIP = np.array([1.0, -1.0, -1.0])
 
 
-class SkycExportError(Exception):
+class SkycExportError(GcsBezierError):
     """The plan cannot be exported: the message says why (and by how much)."""
 
 

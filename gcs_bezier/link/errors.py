@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+from ..errors import GcsBezierError
+
 __all__ = ["LinkError", "LinkTimeout"]
 
 
-class LinkError(Exception):
+class LinkError(GcsBezierError):
     """A link that cannot be opened or used: bad URL, port in use, refused connection...
 
     The message is one line, meant to be printed as it is.

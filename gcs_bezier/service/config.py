@@ -11,6 +11,7 @@ from enum import StrEnum
 from pathlib import Path
 from typing import Literal
 
+from ..errors import GcsBezierError
 from ..mission import Mission
 from ..plan import Plan
 
@@ -65,8 +66,9 @@ class Stage(StrEnum):
     OPERATOR = "operator"  # taken over (a mode the service did not command): not commanded
 
 
-class FlightError(Exception):
-    """The flight cannot go on; ``status`` is the exit status, the message one clear line."""
+class FlightError(GcsBezierError):
+    """The flight cannot go on; ``status`` is the result status it ends with
+    (:attr:`FlightResult.status`), the message one clear line."""
 
     def __init__(self, status: int, message: str) -> None:
         super().__init__(message)

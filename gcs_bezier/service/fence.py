@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from gcs_bezier.errors import GcsBezierError
 from gcs_bezier.frames import FleetFrame, OriginLike, geodetic_to_ned
 from gcs_bezier.link import DroneLink, FenceError, FenceItem, Flavor, download_fence, upload_fence
 from gcs_bezier.mission import Geofence
@@ -56,7 +57,7 @@ AP_MARGIN_DEFAULT = 2.0  # m, FENCE_MARGIN's default
 LATLON_TOLERANCE = 1e-7  # deg: read-back equal within one unit of the wire's degE7
 
 
-class GeofenceUnusable(ValueError):
+class GeofenceUnusable(GcsBezierError, ValueError):
     """The mission's geofence cannot be the vehicle's: home outside it, ceiling below home."""
 
 

@@ -24,6 +24,8 @@ from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any, TypeVar
 
+from ..errors import GcsBezierError
+
 __all__ = ["PlanningWorker", "WorkerDied"]
 
 log = logging.getLogger(__name__)
@@ -33,7 +35,7 @@ T = TypeVar("T")
 RESTARTS = 3  # new processes after one died; then every call runs in a thread
 
 
-class WorkerDied(RuntimeError):
+class WorkerDied(GcsBezierError, RuntimeError):
     """The planning process died while it ran a job (the job's result is lost)."""
 
 
