@@ -46,7 +46,7 @@ sys.path.insert(0, str(ROOT))
 
 from gcs_bezier.bench import examples_dir, machine_line  # noqa: E402
 from gcs_bezier.checker import CheckReport, check_plan  # noqa: E402
-from gcs_bezier.mission import Mission, load_mission, parse_mission  # noqa: E402
+from gcs_bezier.mission import Mission, MissionError, load_mission, parse_mission  # noqa: E402
 from gcs_bezier.planner.fleet import PlanResult, plan_mission  # noqa: E402
 
 SIZES = (2, 5, 10, 16, 25, 50, 100, 200, 500)
@@ -63,11 +63,12 @@ VERSIONS = ("numpy", "scipy", "osqp", "daqp", "piqp", "casadi")
 
 @dataclass
 class Case:
-    """A mission to plan, and whether the baselines plan it at a fixed duration of ours."""
+    """A mission to plan (None: refused before planning, ``refused`` says why)."""
 
     name: str
-    mission: Mission
+    mission: Mission | None
     drones: int
+    refused: str = ""
 
 
 def random_fleet(n: int, seed: int = 0) -> Mission:
@@ -106,7 +107,12 @@ def cases(sizes: tuple[int, ...]) -> list[Case]:
     for name in ("paper_ex1_two_drones", "paper_ex2_five_drones"):
         m = load_mission(examples_dir() / f"{name}.yaml")
         out.append(Case(name, m, len(m.drones)))
-    return out + [Case(f"random {n}", random_fleet(n), n) for n in sizes]
+    for n in sizes:
+        try:
+            out.append(Case(f"random {n}", random_fleet(n), n))
+        except MissionError as exc:  # the planner's memory estimate refuses it
+            out.append(Case(f"random {n}", None, n, str(exc).split(": ", 2)[-1]))
+    return out
 
 
 def with_method(mission: Mission, method: str, duration: float | str | None = None) -> Mission:
@@ -241,6 +247,9 @@ def table(rows: list[dict[str, Any]]) -> list[str]:
         if r.get("capped"):
             out.append(head + f"| > {r['cap']:g} s |" + " |" * 12)
             continue
+        if r.get("refused"):
+            out.append(head + "|" + " |" * 11 + f" **refused**: {r['refused']} | |")
+            continue
         base = ours.get(r["case"])
         ratio = ""
         if base and r is not base:
@@ -290,6 +299,12 @@ def sweep(all_cases: list[Case], cap: float, say: Any) -> tuple[list[dict[str, A
     have_ipopt = importlib.util.find_spec("casadi") is not None
     rows, kept, capped_at = [], {}, {}
     for case in all_cases:
+        if case.mission is None:
+            rows.append(
+                {"case": case.name, "drones": case.drones, "method": "all", "refused": case.refused}
+            )
+            say(f"{case.name}: refused ({case.refused})")
+            continue
         duration = _fixed_duration(case)
         plans = []
         for label, method, strategy in methods(have_ipopt):
@@ -326,6 +341,7 @@ def sweep(all_cases: list[Case], cap: float, say: Any) -> tuple[list[dict[str, A
 
 def _fixed_duration(case: Case) -> float | None:
     """The duration the baselines plan at: the mission's, or ours for ``duration: min``."""
+    assert case.mission is not None
     if case.mission.planner.duration != "min":
         return None
     first = plan_mission(case.mission)
@@ -421,6 +437,7 @@ def picture_grid_dips(kept: dict, case: Case, path: Path) -> bool:
     grids = [(m, r) for m, r in grids if r is not None and r.result and r.result.plan]
     if ours is None or ours.result is None or ours.result.plan is None or not grids:
         return False
+    assert case.mission is not None
     r_safe = float(case.mission.limits.safety_distance)
     fig = _figure(9.0, 4.5)
     ax = fig.add_subplot()

@@ -77,3 +77,14 @@ def test_the_section_replaces_its_markers_and_keeps_the_rest(bench, tmp_path: Pa
     text = md.read_text(encoding="utf-8")
     assert "hand-written" in text and "second" in text and "first" not in text
     assert text.count(bench.BEGIN) == 1
+
+
+def test_a_fleet_the_memory_estimate_refuses_is_a_row_not_a_crash(bench, monkeypatch) -> None:
+    def refuse(n: int, seed: int = 0):
+        raise bench.MissionError(["drones: too large to plan: made up for the test"], "<m>")
+
+    monkeypatch.setattr(bench, "random_fleet", refuse)
+    (case,) = bench.cases((500,))[2:]
+    assert case.mission is None and "too large to plan" in case.refused
+    rows, _ = bench.sweep([case], 1.0, lambda s: None)
+    assert "**refused**" in bench.table(rows)[2]
