@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from flights import FAST, ORIGIN, SPEED, config, example_data, run
+from flights import FAST, ORIGIN, config, example_data, run
 
 from gcs_bezier.checker import check_plan
 from gcs_bezier.mission import parse_mission
@@ -24,6 +24,11 @@ from sitl_mock import MockFleet, free_port_block, min_separation
 RADIUS = 0.6  # m
 APPEAR = 1.5  # s of mission time (of 7.4 s)
 ON_PATH_AT = 4.6  # s: where d1's first plan passes then, 5.6 m before its goal
+#: the flights that replan around the balloon: the switch lead is wall time (to plan) times the
+#: speed factor, and at 5x it put the switch at 3.65 s, under a second before d1 meets the
+#: balloon: a dodge so sharp that PX4's lag took d1 to 0.57 m of its centre (R 0.6 m, e 1 m)
+#: (and at 5x a braking flight strayed 1.06 m, past e)
+REPLAN_SPEED = 2.0
 
 
 def _with_balloon(port: int, n: int, at: float | None) -> tuple[Any, np.ndarray, Any]:
@@ -58,9 +63,12 @@ def test_an_obstacle_that_appears_is_replanned_for_in_flight(tmp_path: Path) -> 
         mission, center, first = _with_balloon(port, n, ON_PATH_AT)
         assert not check_plan(first, mission).ok  # the first plan runs into it
         lines: list[str] = []
-        async with MockFleet(n, speed_factor=SPEED, base_port=port, origin=ORIGIN, **FAST) as fleet:
+        async with MockFleet(
+            n, speed_factor=REPLAN_SPEED, base_port=port, origin=ORIGIN, **FAST
+        ) as fleet:
             rec = fleet.record(rate=50)
-            service = FlightService(mission, config(log_dir=tmp_path), say=lines.append)
+            cfg = config(REPLAN_SPEED, log_dir=tmp_path)
+            service = FlightService(mission, cfg, say=lines.append)
             result = await service.run()
             rec.close()
             assert result.status == EXIT_OK, (result.reason, lines[-5:])
@@ -97,7 +105,7 @@ def test_no_certified_replan_holds_the_fleet(tmp_path: Path, flavor: str) -> Non
     brakes on a certified braking plan (logged, said), stops short of the sphere, R apart, and
     then holds there (exit 4: an abort, not an arrival; the reason says so); on both fitted
     vehicle models, each held in its own hold mode."""
-    from flights import ARDUPILOT_SPEED, ardupilot_fleet
+    from flights import ardupilot_fleet
 
     async def main() -> None:
         n = 3
@@ -115,15 +123,14 @@ def test_no_certified_replan_holds_the_fleet(tmp_path: Path, flavor: str) -> Non
             )
         lines: list[str] = []
         fleet_cm = (
-            MockFleet(n, speed_factor=SPEED, base_port=port, origin=ORIGIN, **FAST)
+            MockFleet(n, speed_factor=REPLAN_SPEED, base_port=port, origin=ORIGIN, **FAST)
             if px4
-            else ardupilot_fleet(n, port)
+            else ardupilot_fleet(n, port, REPLAN_SPEED)
         )
         hold = "AUTO.LOITER" if px4 else "BRAKE"
         async with fleet_cm as fleet:
             rec = fleet.record(rate=25)
-            speed = SPEED if px4 else ARDUPILOT_SPEED
-            cfg = config(log_dir=tmp_path, speed_factor=speed)
+            cfg = config(log_dir=tmp_path, speed_factor=REPLAN_SPEED)
             result = await FlightService(mission, cfg, say=lines.append).run()
             rec.close()
             assert result.status == EXIT_ABORTED, result.reason
@@ -168,9 +175,11 @@ def test_an_obstacle_from_the_live_feed_is_replanned_for(
         mission, center, _ = _with_balloon(port, n, ON_PATH_AT)
         mission = mission.model_copy(update={"obstacles": mission.obstacles[:-2]})  # not scripted
         lines: list[str] = []
-        async with MockFleet(n, speed_factor=SPEED, base_port=port, origin=ORIGIN, **FAST) as fleet:
+        async with MockFleet(
+            n, speed_factor=REPLAN_SPEED, base_port=port, origin=ORIGIN, **FAST
+        ) as fleet:
             rec = fleet.record(rate=50)
-            cfg = config(obstacle_feed=f"127.0.0.1:{feed}")
+            cfg = config(REPLAN_SPEED, obstacle_feed=f"127.0.0.1:{feed}")
             service = FlightService(mission, cfg, say=lines.append)
             flight = asyncio.create_task(service.run())
             await until_mission_time(service, flight, APPEAR)

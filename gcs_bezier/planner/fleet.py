@@ -24,6 +24,7 @@ from ..plan import BezierSegment, Certified, Plan, Trajectory
 from .basis import make_basis
 from .pieces import make_library
 from .scp import FleetProblem, FleetQP, Iterate
+from .screening import close_box_pairs
 
 __all__ = [
     "PlanResult",
@@ -137,6 +138,17 @@ def _vec_text(v) -> str:
     return "[" + ", ".join(f"{x:g}" for x in v) + "]"
 
 
+def _closest_pair_within(pos: np.ndarray, r: float) -> tuple[int, int, float] | None:
+    """The first pair ``(i, j, distance)``, ``i < j`` in order, of points ``(N, d)`` less than
+    ``r`` apart, or None: the points are screened as boxes of their own
+    (``screening.close_box_pairs``), so only the few pairs near ``r`` are measured."""
+    for i, j in zip(*close_box_pairs(pos, pos, r), strict=True):
+        dist = float(np.linalg.norm(pos[i] - pos[j]))
+        if dist < r:
+            return int(i), int(j), dist
+    return None
+
+
 def _precheck(mission: Mission, cert: Certified | None = None) -> tuple[str, list[str]] | None:
     """Geometric impossibilities that no trajectory can fix, with what would help.
 
@@ -152,15 +164,14 @@ def _precheck(mission: Mission, cert: Certified | None = None) -> tuple[str, lis
     ids = [dr.id for dr in mission.drones]
     for which in ("start", "goal"):
         pos = np.array([getattr(dr, which).position for dr in mission.drones], dtype=float)
-        for i in range(len(ids)):
-            for j in range(i + 1, len(ids)):
-                dist = float(np.linalg.norm(pos[i] - pos[j]))
-                if dist < r:
-                    return (
-                        f"drones {ids[i]} and {ids[j]}: their {which} positions are "
-                        f"{dist:.3f} m apart, less than {need}",
-                        [f"move the {which} positions at least {r} m apart, or lower {lower}"],
-                    )
+        close = _closest_pair_within(pos, r)
+        if close is not None:
+            i, j, dist = close
+            return (
+                f"drones {ids[i]} and {ids[j]}: their {which} positions are "
+                f"{dist:.3f} m apart, less than {need}",
+                [f"move the {which} positions at least {r} m apart, or lower {lower}"],
+            )
         for dr, p in zip(mission.drones, pos, strict=True):
             t = 0.0 if which == "start" else None
             for ob in mission.obstacles:
@@ -460,11 +471,11 @@ def _diagnose(
         return reason, hints
     # separation slack: name the worst pairs
     items = qp.items
-    grp = items.base_group[items.item_base]
+    grp = items.base_group(items.item_base)
     from .directions import support
 
     rel = qp.relative_points(
-        it.control_points, it.duration, grp, items.base_seg[items.item_base], items.item_piece
+        it.control_points, it.duration, grp, items.base_seg(items.item_base), items.item_piece
     )
     short = qp._required(grp) - qp.p.margin - support(rel, items.direction)
     worst = np.argsort(-short)[:3]

@@ -85,8 +85,51 @@ class RowSet:
         v = self.values(x)
         return np.minimum(v - self.lower, self.upper - v)
 
+    def entries(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(row, column, value)`` of the selected rows' coefficients over ``[z, slack]``, row
+        ``r`` being ``idx[r]``; every drone block of a row is written in full."""
+        n_d, d, nz = self.shape
+        parts = [self._separation_entries(idx)]
+        offset = self.sep.size
+        for b in self.bounds:
+            kb = b.coef.shape[1]
+            r = np.flatnonzero((idx >= offset) & (idx < offset + b.size))
+            if len(r):
+                g, k = np.divmod(idx[r] - offset, kb)
+                cols = ((b.drone[g] * d + b.axis[g]) * nz)[:, None] + np.arange(nz)
+                parts.append((np.repeat(r, nz), cols.ravel(), b.coef[g, k].ravel()))
+            offset += b.size
+        r = np.flatnonzero(idx == offset)  # slack >= 0
+        parts.append((r, np.full(len(r), self.n_cols - 1), np.ones(len(r))))
+        rows, cols, vals = zip(*parts, strict=True)
+        return np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
+
+    def _separation_entries(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`entries` of the selected separation rows: ``+n c_k / |row|`` on drone a's
+        block, the negative on drone b's (pairs), ``1 / |row|`` on the slack."""
+        n_d, d, nz = self.shape
+        k_sep = self.sep.coef.shape[1] if self.sep.size else 1
+        r = np.flatnonzero(idx < self.sep.size)
+        g, k = np.divmod(idx[r], k_sep)
+        vals = (
+            self.sep.direction[g][:, :, None]
+            * self.sep.coef[g, k][:, None, :]
+            / self.sep.norm[g, k][:, None, None]
+        ).reshape(len(r), d * nz)
+        block = np.arange(d * nz)
+        pair = self.sep.b[g] >= 0
+        rows = [np.repeat(r, d * nz), np.repeat(r[pair], d * nz), r]
+        cols = [
+            ((self.sep.a[g] * d * nz)[:, None] + block).ravel(),
+            ((self.sep.b[g][pair] * d * nz)[:, None] + block).ravel(),
+            np.full(len(r), self.n_cols - 1),
+        ]
+        values = [vals.ravel(), -vals[pair].ravel(), 1.0 / self.sep.norm[g, k]]
+        return np.concatenate(rows), np.concatenate(cols), np.concatenate(values)
+
     def dense(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The selected rows as a dense matrix over ``[z, slack]`` with their bounds."""
+        """The selected rows as a dense matrix over ``[z, slack]`` with their bounds (the
+        matrix of :meth:`entries`, written block by block: the small fleets' hot path)."""
         n_d, d, nz = self.shape
         out = np.zeros((len(idx), self.n_cols))
         k_sep = self.sep.coef.shape[1] if self.sep.size else 1
@@ -115,4 +158,13 @@ class RowSet:
                 out[r[:, None], cols] = b.coef[g, k]
             offset += b.size
         out[idx == offset, -1] = 1.0
+        return out, self.lower[idx], self.upper[idx]
+
+    def sparse(self, idx: np.ndarray):
+        """:meth:`dense` as a ``scipy.sparse`` CSC matrix, never written out densely, with the
+        bounds."""
+        import scipy.sparse as sp  # only for the sparse solvers of large fleets
+
+        row, col, val = self.entries(idx)
+        out = sp.csc_matrix((val, (row, col)), shape=(len(idx), self.n_cols))
         return out, self.lower[idx], self.upper[idx]

@@ -13,16 +13,20 @@ Every iterate solves one QP in the free control points ``z`` of all drones (``ba
   control point ``r_k`` of the piece, which by the convex hull property keeps the distance at
   least ``R`` for all t in the piece once the slack is zero.
 
-Only the candidate rows near the iterate are written out and handed to the QP solver
+Drone pairs are screened first by the boxes of their control polygons per segment
+(``screening.py``): only the pairs whose boxes come within reach of each other get pieces at
+all. Only the candidate rows near the iterate are written out and handed to the QP solver
 (``rows.py``); rows the solution violates are added and the QP solved again. Small fleets use a
-dense dual active-set solver (DAQP), large ones a sparse interior-point solver (PIQP); OSQP is
-selectable for comparison (see docs/planner.md for the measurements behind this choice).
+dense dual active-set solver (DAQP), large ones a sparse interior-point solver (PIQP), which is
+given sparse matrices built as such; OSQP is selectable for comparison (see docs/planner.md for
+the measurements behind this choice).
 """
 
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import daqp
 import numpy as np
@@ -39,12 +43,14 @@ from .directions import (
 )
 from .pieces import PieceLibrary
 from .rows import BoundRows, RowSet, SeparationRows
+from .screening import close_segment_pairs, pair_index, segment_boxes
 
 INF = np.inf
 REFINE_GAP = 0.02  # refine a piece when its hull is this much (of R) below the curve
 BOUND_REFINE = 0.9  # refine bound pieces whose interior control points pass this share of the limit
 SELECTION_RADIUS = 1.0  # rows nearer than this many R (control-point space) go to the QP
 DENSE_LIMIT = 200  # QP columns up to which the dense active-set solver is used
+SCREEN_FROM = 4096  # base items from which drone pairs are screened (fewer: all go to _near)
 
 
 @dataclass
@@ -117,14 +123,20 @@ class Iterate:
 
 
 class _Items:
-    """Separation constraint items: (body a, body b or obstacle, segment, piece) + direction."""
+    """Separation constraint items: (body a, body b or obstacle, segment, piece) + direction.
+
+    A *base item* is a group (drone pair, then drone and obstacle) x segment x initial piece,
+    numbered ``(group * M + segment) * P + k`` for the ``k``-th of the ``P`` initial pieces.
+    They are never all written out: pair screening (``FleetQP._candidates``) names the ones that
+    can be near an iterate, and the near ones among those become active items (rows)."""
 
     def __init__(self, problem: FleetProblem):
         p = problem
-        n_d, n_o, m = p.n_drones, len(p.obstacle_ids), p.basis.segments
+        n_d, n_o = p.n_drones, len(p.obstacle_ids)
         ia, ib = np.triu_indices(n_d, 1)
-        lib = p.position_lib
-        # base items: every pair/obstacle group x segment x initial piece
+        self.n_pairs = len(ia)
+        self.segments = p.basis.segments
+        self.pieces = p.position_lib.initial
         pair_a, pair_b, kind = [ia], [ib], [np.zeros(len(ia), dtype=int)]
         if n_o:
             da, ob = np.meshgrid(np.arange(n_d), np.arange(n_o), indexing="ij")
@@ -132,22 +144,33 @@ class _Items:
             pair_b.append(ob.ravel())
             kind.append(np.ones(da.size, dtype=int))
         ga, gb, gk = (np.concatenate(v) for v in (pair_a, pair_b, kind))
-        seg = np.arange(m)
-        pieces = lib.initial
-        g, s, pc = np.meshgrid(np.arange(len(ga)), seg, pieces, indexing="ij")
-        self.base_group = g.ravel()
-        self.base_seg = s.ravel()
-        self.base_piece = pc.ravel()
         self.group_a, self.group_b, self.group_kind = ga, gb, gk
         self.group_body = np.where(gk == 1, n_d + gb, gb)  # obstacles come after the drones
         self.group_mask = np.ones((len(ga), p.dims))
         if n_o:
             self.group_mask[gk == 1] = p.obstacle_mask[gb[gk == 1]]
-        self.base_active = np.zeros(self.base_group.size, dtype=bool)
+        self.size = len(ga) * self.segments * len(self.pieces)  # base items in all
+        # the drone-obstacle base items (after every pair's): never screened
+        self.obstacle_items = np.arange(self.n_pairs * self.segments * len(self.pieces), self.size)
+        self.active = np.zeros(0, dtype=int)  # base items activated so far (sorted)
         # active items (rows of the QP)
         self.item_base = np.zeros(0, dtype=int)
         self.item_piece = np.zeros(0, dtype=int)
         self.direction = np.zeros((0, p.dims))
+
+    def base_items(self, group: np.ndarray, seg: np.ndarray) -> np.ndarray:
+        """Base items of every initial piece of each (group, segment), in that order."""
+        n_p = len(self.pieces)
+        return (((group * self.segments + seg) * n_p)[:, None] + np.arange(n_p)).ravel()
+
+    def base_group(self, base: np.ndarray) -> np.ndarray:
+        return base // (self.segments * len(self.pieces))
+
+    def base_seg(self, base: np.ndarray) -> np.ndarray:
+        return (base // len(self.pieces)) % self.segments
+
+    def base_piece(self, base: np.ndarray) -> np.ndarray:
+        return self.pieces[base % len(self.pieces)]
 
 
 def _obstacle_points(
@@ -281,23 +304,41 @@ class FleetQP:
         self._start_items(self.control_points(self.z, duration), duration)
 
     # ----------------------------------------------------------------- items and directions
+    def _candidates(self, cps: np.ndarray) -> np.ndarray:
+        """Base items (sorted) that can be near the iterate ``cps``: every piece of the drone
+        pairs whose segment boxes (``screening.close_segment_pairs``) are within the pruning
+        reach, and every drone-obstacle item; ``_near`` is false on all the others. A small
+        fleet (fewer than ``SCREEN_FROM`` base items) has all of them tested by ``_near``."""
+        p, it = self.p, self.items
+        if it.size < SCREEN_FROM:
+            return np.arange(it.size)
+        lo, hi = segment_boxes(cps)
+        reach = p.safety_distance + p.margin + p.prune_margin  # _required + prune_margin
+        a, b, seg = close_segment_pairs(lo, hi, reach)
+        group = pair_index(a, b, p.n_drones)
+        order = np.lexsort((seg, group))
+        return np.concatenate([it.base_items(group[order], seg[order]), it.obstacle_items])
+
     def _start_items(self, cps: np.ndarray, duration: float) -> None:
         """Activate the base items that the current iterate brings near, with first directions
         from the relative straight lines (``directions.initial_directions``)."""
         it = self.items
-        rel = self.relative_points(cps, duration, it.base_group, it.base_seg, it.base_piece)
-        near = self._near(rel, it.base_group)
-        it.base_active = near
-        idx = np.flatnonzero(near)
+        cand = self._candidates(cps)
+        rel = self.relative_points(
+            cps, duration, it.base_group(cand), it.base_seg(cand), it.base_piece(cand)
+        )
+        near = self._near(rel, it.base_group(cand))
+        idx = cand[near]
+        it.active = idx
         it.item_base = idx
-        it.item_piece = it.base_piece[idx]
+        it.item_piece = it.base_piece(idx)
         it.direction = self._first_directions(idx, it.item_piece, duration)
-        grp = it.base_group[idx]
+        grp = it.base_group(idx)
         obst = np.flatnonzero(it.group_kind[grp] == 1)
         if len(obst):
             # an obstacle's relative curve: its own nearest point, from points on the curve
             # (each piece's end control points and middle)
-            r = rel[idx[obst]]
+            r = rel[near][obst]
             mid = np.einsum("gkd,k->gd", r, self._mid_weights)
             samples = np.concatenate([r[:, 0], mid, r[:, -1]])
             nearest = nearest_points(samples, np.tile(grp[obst], 3))[grp[obst]]
@@ -320,7 +361,7 @@ class FleetQP:
 
     def _first_directions(self, base: np.ndarray, piece: np.ndarray, duration: float) -> np.ndarray:
         it, p = self.items, self.p
-        grp, seg = it.base_group[base], it.base_seg[base]
+        grp, seg = it.base_group(base), it.base_seg(base)
         a, b = it.group_a[grp], it.group_b[grp]
         obst = it.group_kind[grp] == 1
         rs = p.start[a, 0].copy()
@@ -343,8 +384,8 @@ class FleetQP:
         whose bound is near active. Returns True when the QP pattern changed."""
         it, p = self.items, self.p
         changed = False
-        grp = it.base_group[it.item_base]
-        seg = it.base_seg[it.item_base]
+        grp = it.base_group(it.item_base)
+        seg = it.base_seg(it.item_base)
         if len(it.item_base):
             rel = self.relative_points(cps, duration, grp, seg, it.item_piece)
             it.direction = best_directions(rel, it.direction)
@@ -363,17 +404,18 @@ class FleetQP:
                     it.item_piece, refine, it.item_base, it.direction
                 )
                 changed |= len(it.item_piece) != n_before
-        # pruned pieces that came near
-        idle = np.flatnonzero(~it.base_active)
+        # pruned pieces that came near (only those the pair screen leaves can be)
+        idle = _sorted_difference(self._candidates(cps), it.active)
         if len(idle):
             rel = self.relative_points(
-                cps, duration, it.base_group[idle], it.base_seg[idle], it.base_piece[idle]
+                cps, duration, it.base_group(idle), it.base_seg(idle), it.base_piece(idle)
             )
-            wake = idle[self._near(rel, it.base_group[idle])]
+            near = self._near(rel, it.base_group(idle))
+            wake = idle[near]
             if len(wake):
                 changed = True
-                it.base_active[wake] = True
-                rel_w = rel[np.isin(idle, wake)]
+                it.active = np.sort(np.concatenate([it.active, wake]))  # disjoint
+                rel_w = rel[near]
                 dirs = min_norm_directions(rel_w)
                 # a piece whose hull holds the origin (the iterate jumped through the other
                 # body, e.g. pushed by the hard geofence rows) has no separating direction:
@@ -381,10 +423,10 @@ class FleetQP:
                 flat = np.linalg.norm(dirs, axis=1) < 0.5
                 if flat.any():
                     dirs[flat] = self._first_directions(
-                        wake[flat], it.base_piece[wake[flat]], duration
+                        wake[flat], it.base_piece(wake[flat]), duration
                     )
                 it.item_base = np.concatenate([it.item_base, wake])
-                it.item_piece = np.concatenate([it.item_piece, it.base_piece[wake]])
+                it.item_piece = np.concatenate([it.item_piece, it.base_piece(wake)])
                 it.direction = np.concatenate([it.direction, dirs])
         return changed
 
@@ -472,8 +514,8 @@ class FleetQP:
     def _rows(self, duration: float, with_bounds: bool) -> RowSet:
         """All candidate rows for the current items, directions and duration."""
         p, it = self.p, self.items
-        grp = it.base_group[it.item_base]
-        seg = it.base_seg[it.item_base]
+        grp = it.base_group(it.item_base)
+        seg = it.base_seg(it.item_base)
         pair = it.group_kind[grp] == 0
         coef = self.sep_ps[it.item_piece, seg]  # (G, K, nz)
         # |row|^2 = sum_d n_d^2 |coef_k|^2 per drone block, twice for a pair
@@ -512,17 +554,32 @@ class FleetQP:
             bounds.append(BoundRows(di, da, mat / bnorm[:, :, None], lo, up, order))
         return RowSet(sep, bounds, p.n_drones, p.dims, self.n_z)
 
-    def _qp_cost(self, duration: float, scale: float) -> tuple[np.ndarray, np.ndarray]:
-        """Dense ``(P, q)`` over ``[z, slack]``: eq. (26) scaled, plus an exact l1/linf penalty
-        on the single slack shared by all separation rows."""
+    def backend(self) -> str:
+        """The QP solver of this fleet: ``auto`` is DAQP up to ``DENSE_LIMIT`` columns, PIQP
+        above."""
+        if self.solver_name != "auto":
+            return self.solver_name
+        return "daqp" if self.n_cols <= DENSE_LIMIT else "piqp"
+
+    def _qp_cost(
+        self, duration: float, scale: float, sparse: bool = False
+    ) -> tuple[Any, np.ndarray]:
+        """``(P, q)`` over ``[z, slack]``: eq. (26) scaled, plus an exact l1/linf penalty on the
+        single slack shared by all separation rows. ``P`` is block diagonal, one block per drone
+        axis: a dense array, or with ``sparse`` a CSC matrix (never written out densely)."""
         p = self.p
         nd = p.n_drones * p.dims
-        hess = np.zeros((self.n_cols + 1, self.n_cols + 1))
         blk = 2.0 * self.p_blk / scale
-        for k in range(nd):
-            sl = slice(k * self.n_z, (k + 1) * self.n_z)
-            hess[sl, sl] = blk
-        hess[-1, -1] = 1e-6
+        if sparse:
+            import scipy.sparse as sp  # the sparse solvers of large fleets import it anyway
+
+            hess = _canonical_csc(sp.block_diag([sp.kron(sp.eye(nd), blk), [[1e-6]]], format="csc"))
+        else:
+            hess = np.zeros((self.n_cols + 1, self.n_cols + 1))
+            for k in range(nd):
+                sl = slice(k * self.n_z, (k + 1) * self.n_z)
+                hess[sl, sl] = blk
+            hess[-1, -1] = 1e-6
         b = self.boundary(duration)
         q = np.concatenate(
             [2.0 * np.einsum("fg,iag->iaf", self.q_blk, b).ravel() / scale, [self.penalty]]
@@ -533,9 +590,7 @@ class FleetQP:
         """One QP on the selected rows. ``daqp`` (dense dual active set) is fastest on small
         fleets; ``piqp`` (sparse proximal interior point) takes over on large ones; ``osqp``
         (ADMM) is kept for comparison (it needs thousands of iterations on these QPs)."""
-        name = self.solver_name
-        if name == "auto":
-            name = "daqp" if self.n_cols <= DENSE_LIMIT else "piqp"
+        name = self.backend()
         t = time.perf_counter()
         x, status = _BACKENDS[name](hess, q, a_mat, lower, upper, x0)
         if x is None and name == "daqp" and status != "primal infeasible":
@@ -567,7 +622,9 @@ class FleetQP:
         if adaptive_bounds:
             self._refine_bounds(cps, duration, with_bounds)
         cost = self.objective(cps)
-        hess, q = self._qp_cost(duration, max(abs(cost), 1e-9 + float(np.trace(self.p_blk))))
+        sparse = self.backend() in SPARSE_BACKENDS
+        scale = max(abs(cost), 1e-9 + float(np.trace(self.p_blk)))
+        hess, q = self._qp_cost(duration, scale, sparse)
         prev_cost = INF
         status, max_slack, conv = "unsolved", INF, False
         iterations = rows_used = 0
@@ -592,7 +649,7 @@ class FleetQP:
             for _ in range(8):
                 idx = np.flatnonzero(sel)
                 if full is None:
-                    a_sub, lo, up = rowset.dense(idx)
+                    a_sub, lo, up = rowset.sparse(idx) if sparse else rowset.dense(idx)
                 else:
                     a_sub, lo, up = full[0][idx], full[1][idx], full[2][idx]
                 x, status, dt = self._qp_solve(hess, q, a_sub, lo, up, x_cur)
@@ -637,15 +694,13 @@ class FleetQP:
             it.item_base.copy(),
             it.item_piece.copy(),
             it.direction.copy(),
-            it.base_active.copy(),
+            it.active.copy(),
         )
 
     def restore(self, state: tuple) -> None:
         """Back to ``state``. Bound pieces stay as refined: finer pieces are only tighter."""
         it = self.items
-        self.z, it.item_base, it.item_piece, it.direction, it.base_active = (
-            a.copy() for a in state
-        )
+        self.z, it.item_base, it.item_piece, it.direction, it.active = (a.copy() for a in state)
 
     # ----------------------------------------------------------------- diagnosis
     def bounds_feasible(self, duration: float, orders: tuple[int, ...]) -> np.ndarray:
@@ -692,8 +747,8 @@ class FleetQP:
         it = self.items
         if not len(it.item_base):
             return INF
-        grp = it.base_group[it.item_base]
-        rel = self.relative_points(cps, duration, grp, it.base_seg[it.item_base], it.item_piece)
+        grp = it.base_group(it.item_base)
+        rel = self.relative_points(cps, duration, grp, it.base_seg(it.item_base), it.item_piece)
         return float(np.min(support(rel, it.direction) - (self._required(grp) - self.p.margin)))
 
     def shape_duration(self, cps: np.ndarray) -> float:
@@ -714,6 +769,26 @@ class FleetQP:
             lim = (p.v_max if order == 1 else p.a_max) * (1 - p.bound_margin)
             h_min = max(h_min, float(np.max((peak / lim) ** (1.0 / order))))
         return h_min * m
+
+
+def _sorted_difference(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The entries of sorted ``a`` that are not in sorted ``b`` (``numpy.setdiff1d`` for sorted
+    unique arrays, at a tenth of its cost on the small ones of every iteration)."""
+    if not len(b):
+        return a
+    pos = np.minimum(np.searchsorted(b, a), len(b) - 1)
+    return a[b[pos] != a]
+
+
+def _canonical_csc(mat):
+    """``mat`` (dense or sparse) as a CSC matrix without stored zeros, indices sorted: the same
+    arrays whether it was built sparse or converted from a dense matrix."""
+    import scipy.sparse as sp
+
+    out = sp.csc_matrix(mat, copy=sp.issparse(mat))
+    out.eliminate_zeros()
+    out.sort_indices()
+    return out
 
 
 def _solve_daqp(hess, q, a_mat, lower, upper, x0):
@@ -739,7 +814,8 @@ def _solve_piqp(hess, q, a_mat, lower, upper, x0):
 
     solver = piqp.SparseSolver()
     solver.settings.verbose = False
-    solver.setup(sp.csc_matrix(np.triu(hess)), q, None, None, sp.csc_matrix(a_mat), lower, upper)
+    hess = sp.triu(hess) if sp.issparse(hess) else np.triu(hess)
+    solver.setup(_canonical_csc(hess), q, None, None, _canonical_csc(a_mat), lower, upper)
     status = solver.solve()
     if status == piqp.PIQP_SOLVED:
         return np.asarray(solver.result.x), "solved"
@@ -752,9 +828,9 @@ def _solve_osqp(hess, q, a_mat, lower, upper, x0):
 
     solver = osqp.OSQP()
     solver.setup(
-        sp.triu(sp.csc_matrix(hess), format="csc"),
+        _canonical_csc(sp.triu(sp.csc_matrix(hess))),
         q,
-        sp.csc_matrix(a_mat),
+        _canonical_csc(a_mat),
         lower,
         upper,
         eps_abs=1e-7,
@@ -771,4 +847,5 @@ def _solve_osqp(hess, q, a_mat, lower, upper, x0):
 
 
 _BACKENDS = {"daqp": _solve_daqp, "piqp": _solve_piqp, "osqp": _solve_osqp}
+SPARSE_BACKENDS = ("piqp", "osqp")  # given sparse rows and cost (dense ones work too)
 SOLVERS = ("auto", *_BACKENDS)
