@@ -11,6 +11,9 @@ import math
 import os
 from typing import Any
 
+import numpy as np
+
+from .boxes import count_close_box_pairs
 from .errors import GcsBezierError
 
 #: bytes: a mission or plan file larger than this is refused before it is parsed
@@ -34,7 +37,7 @@ MIN_SEGMENT_DURATION = 1e-5
 #: control points of one plan segment (degree <= 63) and segments of one plan drone
 MAX_CONTROL_POINTS = 64
 MAX_PLAN_SEGMENTS = 1024
-#: drones of one plan (more than any mission that fits in MAX_PROBLEM_BYTES)
+#: drones of one plan, and of one mission
 MAX_PLAN_DRONES = 1000
 #: bytes: estimated planner memory above which a mission is refused up front
 MAX_PROBLEM_BYTES = 1 << 30
@@ -43,6 +46,12 @@ MAX_PROBLEM_BYTES = 1 << 30
 #: float64 values held per separation-row coefficient (pieces, copies, work arrays); fitted to
 #: the measured peak memory of ``plan`` on examples/swap50.yaml (about 33 kB per drone pair)
 ROW_COPIES = 16
+#: QP columns up to which the planner's QP is dense (DAQP); beyond, its matrices are sparse
+DENSE_COLUMNS = 200
+#: the drone pairs counted as able to come near: their straight lines' boxes within this many
+#: times R + 2e of each other (the planner's iterates bend away from the straight lines by a
+#: few R)
+NEAR_REACH = 3.0
 
 
 class FileTooLarge(GcsBezierError, ValueError):
@@ -63,19 +72,25 @@ def int_limit_message(exc: ValueError) -> str:
     return "value refused: " + str(exc).split("; use")[0]
 
 
-def problem_bytes(drones: int, obstacles: int, dims: int, degree: int, segments: int) -> int:
-    """Rough planner memory (bytes): the separation rows (pairs x segments x control points,
-    each over a segment's control points per axis) and the dense QP Hessian (free
-    coefficients of all drones, squared)."""
+def problem_bytes(
+    drones: int, obstacles: int, dims: int, degree: int, segments: int, pairs: int | None = None
+) -> int:
+    """Rough planner memory (bytes): the separation rows of ``pairs`` drone pairs (default:
+    every pair) and of every drone and obstacle (segments x control points each, over a
+    segment's control points per axis), the index of every pair, and the dense QP Hessian of a
+    fleet small enough for the dense solver (free coefficients of all drones, squared)."""
+    every = drones * (drones - 1) // 2
     nz = max(segments * (degree - 2) - 3, 1)
-    groups = drones * (drones - 1) // 2 + drones * obstacles
+    groups = (every if pairs is None else pairs) + drones * obstacles
     rows = groups * segments * (degree + 1)
     cols = drones * dims * nz
-    return 8 * (ROW_COPIES * rows * dims * (degree + 1) + cols * cols)
+    dense = cols * cols if cols <= DENSE_COLUMNS else 0
+    return 8 * (ROW_COPIES * rows * dims * (degree + 1) + dense + 2 * every)
 
 
 def max_drones(obstacles: int, dims: int, degree: int, segments: int) -> int:
-    """The largest fleet whose :func:`problem_bytes` fits in :data:`MAX_PROBLEM_BYTES`."""
+    """The largest fleet whose :func:`problem_bytes` (every pair near) fits in
+    :data:`MAX_PROBLEM_BYTES`."""
     lo, hi = 1, 2
     while problem_bytes(hi, obstacles, dims, degree, segments) <= MAX_PROBLEM_BYTES:
         lo, hi = hi, hi * 2
@@ -86,17 +101,41 @@ def max_drones(obstacles: int, dims: int, degree: int, segments: int) -> int:
     return lo
 
 
-def size_problem(drones: int, obstacles: int, dims: int, degree: int, segments: int) -> str:
-    """A message if the problem would not fit in memory, else ``""``."""
-    need = problem_bytes(drones, obstacles, dims, degree, segments)
+def near_pairs(starts: np.ndarray, goals: np.ndarray, reach: float) -> int:
+    """How many drone pairs can come near: the boxes of their straight lines from ``starts``
+    to ``goals`` (``(N, d)``; a rest-to-rest straight line's control points span that box)
+    within ``reach`` (``boxes.count_close_box_pairs``). The planner screens its pairs by the
+    same boxes of its iterates, which bend away from the straight lines by a few R."""
+    lo, hi = np.minimum(starts, goals), np.maximum(starts, goals)
+    return count_close_box_pairs(lo, hi, reach)
+
+
+def size_problem(
+    drones: int, obstacles: int, dims: int, degree: int, segments: int, pairs: int | None = None
+) -> str:
+    """A message if the problem would not fit in memory, else ``""``; ``pairs``: the drone
+    pairs that can come near (:func:`near_pairs`; default every pair)."""
+    if drones > MAX_PLAN_DRONES:
+        return f"too large to plan: {drones} drones, at most {MAX_PLAN_DRONES} in one mission"
+    need = problem_bytes(drones, obstacles, dims, degree, segments, pairs)
     if need <= MAX_PROBLEM_BYTES:
         return ""
-    fit = max_drones(obstacles, dims, degree, segments)
+    every = drones * (drones - 1) // 2
+    limit = f"{need / 2**30:.1f} GiB (limit {MAX_PROBLEM_BYTES / 2**30:g} GiB)"
+    if pairs is None:
+        fit = max_drones(obstacles, dims, degree, segments)
+        return (
+            f"too large to plan: {drones} drones x {segments} segments x {degree + 1} control "
+            f"points x {every} pairs would need about {limit}; with these settings at most "
+            f"{fit} drones fit (fewer segments or a lower degree let more fit)"
+        )
+    per_pair = problem_bytes(drones, obstacles, dims, degree, segments, pairs + 1) - need
+    fit = max(0, pairs - (need - MAX_PROBLEM_BYTES + per_pair - 1) // per_pair)
     return (
-        f"too large to plan: {drones} drones x {segments} segments x {degree + 1} control "
-        f"points x {drones * (drones - 1) // 2} pairs would need about {need / 2**30:.1f} GiB "
-        f"(limit {MAX_PROBLEM_BYTES / 2**30:g} GiB); with these settings at most {fit} drones "
-        "fit (fewer segments or a lower degree let more fit)"
+        f"too large to plan: {drones} drones, {pairs} of their {every} pairs can come near "
+        f"each other, x {segments} segments x {degree + 1} control points would need about "
+        f"{limit}; with these settings at most {fit} pairs near each other fit (spread the "
+        "drones out, fewer segments or a lower degree)"
     )
 
 

@@ -974,8 +974,46 @@ def _size_problem(data: dict[str, Any]) -> str:
     dims = data["dims"] if data.get("dims") in (2, 3) else 3
     degree = setting("degree", 8, MAX_DEGREE)
     segments = setting("segments", 1, MAX_SEGMENTS)
-    problem = lim.size_problem(count("drones"), count("obstacles"), dims, degree, segments)
+    n = count("drones")
+    pairs = _near_pairs(data, dims) if 1 < n <= lim.MAX_PLAN_DRONES else None
+    problem = lim.size_problem(n, count("obstacles"), dims, degree, segments, pairs)
     return f"drones: {problem}" if problem else ""
+
+
+def _near_pairs(data: dict[str, Any], dims: int) -> int | None:
+    """:func:`limits.near_pairs` on raw data: None (every pair counts) unless every drone has
+    a start and a goal position of ``dims`` plain numbers in the fleet frame."""
+    ends: list[list[float]] = []
+    for d in data["drones"]:
+        for which in ("start", "goal"):
+            state = d.get(which) if isinstance(d, dict) else None
+            p = state.get("position") if isinstance(state, dict) else None
+            if not (isinstance(p, list) and len(p) == dims and all(_plain_number(x) for x in p)):
+                return None
+            ends.append([float(x) for x in p])
+    points = np.asarray(ends).reshape(-1, 2, dims)
+    if not np.all(np.isfinite(points)):
+        return None
+    given = data.get("limits")
+    limits: dict[str, Any] = given if isinstance(given, dict) else {}
+    r, e = (limits.get(k) for k in ("safety_distance", "tracking_tolerance"))
+    reach = lim.NEAR_REACH * (_magnitude(r) + 2 * _magnitude(e))
+    return lim.near_pairs(points[:, 0], points[:, 1], reach)
+
+
+def _magnitude(x: Any) -> float:
+    """``|x|`` for a plain number, else 0."""
+    return abs(float(x)) if _plain_number(x) else 0.0
+
+
+def _plain_number(x: Any) -> bool:
+    """A finite real number that is not a bool (an int too large for a float is not)."""
+    if isinstance(x, bool) or not isinstance(x, int | float):
+        return False
+    try:
+        return math.isfinite(float(x))
+    except OverflowError:
+        return False
 
 
 def _kind_of(value: Any) -> str:

@@ -13,12 +13,14 @@ import tracemalloc
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from gcs_bezier.cli import EXIT_PIPE, main
+from gcs_bezier.mission import parse_mission
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 SMALL = EXAMPLES / "paper_ex1_two_drones.yaml"
@@ -276,23 +278,45 @@ def test_mission_file_too_large(
 def test_large_fleet_refused_up_front(
     n: int, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
+    """Every drone crosses the centre of a circle (all pairs can meet): refused for its memory
+    before any planning (1000 drones), or for its size (5000)."""
     data = mission_data()
     data["obstacles"] = []
     drone = data["drones"][0]
+    radius = 3.0 * n / (2 * math.pi)  # neighbours 3 m apart on the circle
+    ends = [radius * np.array([math.cos(a), math.sin(a)]) for a in np.linspace(0, 6.28, n)]
     data["drones"] = [
         {
             **copy.deepcopy(drone),
             "id": f"d{i}",
-            "start": {"position": [0.0, 3.0 * i]},
-            "goal": {"position": [20.0, 3.0 * i]},
+            "start": {"position": [float(x) for x in p]},
+            "goal": {"position": [float(-x) for x in p]},
         }
-        for i in range(n)
+        for i, p in enumerate(ends)
     ]
     mission = write(tmp_path / "fleet.yaml", yaml.safe_dump(data))
     start = time.perf_counter()
     code, _, err = run(["plan", str(mission), "-o", str(tmp_path / "p.json")], capsys)
     assert code == 2 and "too large to plan" in err and "at most" in err
     assert time.perf_counter() - start < 20.0
+
+
+def test_a_large_fleet_spread_out_is_not_refused_for_its_memory() -> None:
+    """500 drones on parallel lines 10 m apart: only neighbours can come near, so the memory
+    estimate counts their pairs, not all 124750 (which would need about 3.6 GiB)."""
+    data = mission_data()
+    data["obstacles"] = []
+    data["drones"] = [
+        {
+            "id": f"d{i}",
+            "start": {"position": [0.0, 10.0 * i]},
+            "goal": {"position": [20.0, 10.0 * i]},
+        }
+        for i in range(500)
+    ]
+    assert len(parse_mission(data).drones) == 500
+    data["drones"][1]["goal"]["position"] = [20.0, 10.0 * 499]  # crosses every other line
+    parse_mission(data)  # one drone near all: 498 pairs more, still far from the limit
 
 
 def _set_cp(plan: dict[str, Any], value: Any) -> None:

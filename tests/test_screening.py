@@ -8,16 +8,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from gcs_bezier import boxes
+from gcs_bezier.boxes import close_box_pairs
 from gcs_bezier.mission import load_mission
-from gcs_bezier.planner import fleet, scp, screening
+from gcs_bezier.planner import fleet, scp
 from gcs_bezier.planner.fleet import build_problem, plan_mission
 from gcs_bezier.planner.scp import FleetQP, _canonical_csc
-from gcs_bezier.planner.screening import (
-    close_box_pairs,
-    close_segment_pairs,
-    pair_index,
-    segment_boxes,
-)
+from gcs_bezier.planner.screening import close_segment_pairs, pair_index, segment_boxes
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
@@ -49,7 +46,7 @@ def random_polygons(rng, n, m, dims, spread, k=9):
 def test_screen_keeps_every_pair_of_boxes_within_reach(monkeypatch, seed, sweep):
     """Never drops a (pair, segment) whose box gap is within the reach, against a loop over all
     pairs; and keeps nothing that is clearly farther. Both ways: sort and sweep, pair by pair."""
-    monkeypatch.setattr(screening, "SWEEP_FROM", 0 if sweep else 10**9)
+    monkeypatch.setattr(boxes, "SWEEP_FROM", 0 if sweep else 10**9)
     rng = np.random.default_rng(seed)
     n, m, dims = int(rng.integers(2, 70)), int(rng.integers(1, 4)), int(rng.integers(2, 4))
     cps = random_polygons(rng, n, m, dims, spread=float(rng.uniform(2, 30)))
@@ -74,7 +71,7 @@ def test_screen_keeps_every_pair_of_boxes_within_reach(monkeypatch, seed, sweep)
 @pytest.mark.parametrize("sweep", [True, False])
 def test_screen_on_touching_and_sorted_boxes(monkeypatch, sweep):
     """Boxes exactly ``reach`` apart stay; pairs come sorted by (i, j)."""
-    monkeypatch.setattr(screening, "SWEEP_FROM", 0 if sweep else 10**9)
+    monkeypatch.setattr(boxes, "SWEEP_FROM", 0 if sweep else 10**9)
     lo = np.array([[0.0, 0.0], [3.0, 0.0], [6.0, 0.0], [0.0, 3.0], [0.0, 0.0]])
     hi = lo + 1.0
     a, b = close_box_pairs(lo, hi, 2.0)
@@ -215,3 +212,15 @@ def test_sorted_difference_is_setdiff1d():
         np.testing.assert_array_equal(
             scp._sorted_difference(a, b), np.setdiff1d(a, b, assume_unique=True)
         )
+
+
+def test_counting_close_boxes_matches_listing_them_and_caps_its_work(monkeypatch) -> None:
+    rng = np.random.default_rng(7)
+    lo = rng.uniform(-50.0, 50.0, (300, 3))
+    hi = lo + rng.uniform(0.0, 8.0, (300, 3))
+    exact = len(close_box_pairs(lo, hi, 2.0)[0])
+    assert 0 < exact < 300 * 299 // 2
+    assert boxes.count_close_box_pairs(lo, hi, 2.0) == exact
+    monkeypatch.setattr(boxes, "MAX_COUNTED", 10)  # more candidates than that: a bound
+    bound = boxes.count_close_box_pairs(lo, hi, 2.0)
+    assert bound > 10 and bound >= exact

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from ..boxes import close_box_pairs
 from ..budget import budget_record, budgeted
 from ..checker import CheckReport, check_plan
 from ..mission import Mission, MissionError, parse_constraints
@@ -24,7 +25,6 @@ from ..plan import BezierSegment, Certified, Plan, Trajectory
 from .basis import make_basis
 from .pieces import make_library
 from .scp import FleetProblem, FleetQP, Iterate
-from .screening import close_box_pairs
 
 __all__ = [
     "PlanResult",
@@ -141,7 +141,7 @@ def _vec_text(v) -> str:
 def _closest_pair_within(pos: np.ndarray, r: float) -> tuple[int, int, float] | None:
     """The first pair ``(i, j, distance)``, ``i < j`` in order, of points ``(N, d)`` less than
     ``r`` apart, or None: the points are screened as boxes of their own
-    (``screening.close_box_pairs``), so only the few pairs near ``r`` are measured."""
+    (``boxes.close_box_pairs``), so only the few pairs near ``r`` are measured."""
     for i, j in zip(*close_box_pairs(pos, pos, r), strict=True):
         dist = float(np.linalg.norm(pos[i] - pos[j]))
         if dist < r:

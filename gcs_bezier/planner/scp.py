@@ -32,6 +32,7 @@ import daqp
 import numpy as np
 
 from .. import bezier
+from ..limits import DENSE_COLUMNS
 from .basis import Basis, cost_matrices, cost_value, fit_free_points
 from .directions import (
     around_nearest,
@@ -49,7 +50,7 @@ INF = np.inf
 REFINE_GAP = 0.02  # refine a piece when its hull is this much (of R) below the curve
 BOUND_REFINE = 0.9  # refine bound pieces whose interior control points pass this share of the limit
 SELECTION_RADIUS = 1.0  # rows nearer than this many R (control-point space) go to the QP
-DENSE_LIMIT = 200  # QP columns up to which the dense active-set solver is used
+DENSE_LIMIT = DENSE_COLUMNS  # QP columns up to which the dense active-set solver is used
 SCREEN_FROM = 4096  # base items from which drone pairs are screened (fewer: all go to _near)
 
 
