@@ -699,22 +699,29 @@ class Autopilot:
         """Advance physics and the state machine by ``dt`` sim seconds ending at ``now``."""
         out: list[mavlink.MAVLink_message] = []
         now = float(now)
-        self._now = max(self._now, now)
-        n = max(1, int(math.ceil(dt / MAX_SUBSTEP - 1e-9))) if dt > MAX_SUBSTEP else 1
-        h = dt / n
-        b = self.behaviour
-        for k in range(n):
-            t = now - (n - 1 - k) * h
-            b.before_step(t, h, out)
-            target = self._target(t)
-            self._last_target = target
-            self.physics.step(h, target, self.armed)
-            if self.program is Program.RTL and self.armed:
-                self._rtl_step()
-            b.after_step(t, out)
-            b.fence_step(t, out)
+        if now > self._now:
+            self._now = now
+        if dt > MAX_SUBSTEP:
+            n = max(1, int(math.ceil(dt / MAX_SUBSTEP - 1e-9)))
+            h = dt / n
+            for k in range(n):
+                self._substep(now - (n - 1 - k) * h, h, out)
+        else:
+            self._substep(now, dt, out)
         self._drain(dt)
         return out
+
+    def _substep(self, t: float, h: float, out: list[mavlink.MAVLink_message]) -> None:
+        """One physics step of ``h`` ending at ``t``, with the flavor's checks around it."""
+        b = self.behaviour
+        b.before_step(t, h, out)
+        target = self._target(t)
+        self._last_target = target
+        self.physics.step(h, target, self.armed)
+        if self.program is Program.RTL and self.armed:
+            self._rtl_step()
+        b.after_step(t, out)
+        b.fence_step(t, out)
 
     def _drain(self, dt: float) -> None:
         if self.armed:

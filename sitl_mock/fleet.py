@@ -423,6 +423,10 @@ class MockFleet:
     def _step(self, dt: float, sim: float) -> None:
         self._sim = sim
         self.steps += 1
+        # Every vehicle's messages of this step go out together after the physics: back to
+        # back, the datagrams cost the ground station fewer wake-ups (the same datagrams, in
+        # the same order per link, with the same sim time).
+        outbox: list[tuple[VehicleLink, list[Any]]] = []
         for v in self._vehs:
             f = v.faults
             if f.reboots and not self._reboot_check(v, sim):
@@ -439,9 +443,11 @@ class MockFleet:
                     log.exception("sysid %d: vehicle step failed", v.sysid)
                 continue
             if out:
-                v.link.send(out)
+                outbox.append((v.link, out))
             if tel:
-                v.link.send(tel)
+                outbox.append((v.link, tel))
+        for link, msgs in outbox:
+            link.send(msgs)
         if self.traffic.intruders:
             self.traffic.step(sim, self._vehs)
         for r in self._recorders:

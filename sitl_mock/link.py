@@ -23,6 +23,7 @@ from typing import Any, Protocol
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from . import framing
 from .faults import Faults
 from .shared import SharedTcp, SharedUdp
 from .signing import OK, new_signing, signed_frame, signing_timestamp, verify
@@ -100,6 +101,22 @@ def reset_parser(p: mavlink.MAVLink) -> None:
     p.buf = bytearray()
     p.buf_index = 0
     p.expected_length = _INITIAL_EXPECTED
+
+
+def decode_datagram(p: mavlink.MAVLink, data: bytes) -> list[Any] | None:
+    """A datagram that is one whole unsigned MAVLink 2 frame, decoded as ``p.parse_buffer``
+    would (the same ``p.decode``, without the byte-by-byte buffering); None for anything
+    else, bad CRCs included, which ``parse_buffer`` then classifies."""
+    n = len(data)
+    if n < 12 or data[0] != _MARKER_V2 or data[2] != 0 or data[1] + 12 != n or p.buf_len():
+        return None
+    m = framing.unpack(data)
+    if m is not None:
+        return [m]
+    try:
+        return [p.decode(bytearray(data))]
+    except mavlink.MAVError:
+        return None
 
 
 class VehicleLink:
@@ -220,7 +237,7 @@ class VehicleLink:
 
     def _encode(self, m: Any) -> bytes:
         enc = self._encoder
-        data = m.pack(enc)
+        data = framing.pack(m, enc)
         enc.seq = (enc.seq + 1) & 0xFF
         return data
 
@@ -283,12 +300,14 @@ class VehicleLink:
         """Parse and classify: the messages for this vehicle, and whether a frame was valid."""
         st = self.stats
         st["rx_bytes"] += len(data)
-        try:
-            msgs = parser.parse_buffer(data) or []
-        except Exception:  # pymavlink raised despite robust parsing: drop the frame
-            st.inc("bad_frame")
-            reset_parser(parser)
-            msgs = []
+        msgs = decode_datagram(parser, data) if datagram else None
+        if msgs is None:
+            try:
+                msgs = parser.parse_buffer(data) or []
+            except Exception:  # pymavlink raised despite robust parsing: drop the frame
+                st.inc("bad_frame")
+                reset_parser(parser)
+                msgs = []
         if datagram and parser.buf_len() > 0:
             # A datagram holds whole frames: what is left is a truncated one.
             st.inc("truncated")

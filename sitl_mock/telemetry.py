@@ -99,15 +99,20 @@ class Streams:
         self.default_rates = dict(default_rates)
         self.intervals: dict[int, float] = {}
         self.next_due: dict[int, float] = {}
+        # the earliest due time, so that the due() of every physics step can return at once
+        # (-inf: not known, scan the streams)
+        self._earliest = -math.inf
         self.reset(0.0)
 
     def reset(self, now: float) -> None:
         """Back to the flavor's defaults (boot)."""
         self.intervals = {k: 1.0 / r for k, r in self.default_rates.items() if r > 0}
         self.next_due = {k: now for k in self.intervals}
+        self._earliest = -math.inf
 
     def set_interval(self, msg_id: int, interval_s: float | None, now: float) -> None:
         """Set an interval in seconds; None restores the default, <= 0 stops the message."""
+        self._earliest = -math.inf
         if interval_s is None:
             rate = self.default_rates.get(msg_id, 0.0)
             interval_s = 1.0 / rate if rate > 0 else 0.0
@@ -125,7 +130,10 @@ class Streams:
 
     def due(self, now: float) -> list[int]:
         """Message ids due at ``now``; advances their due times."""
+        if now + 1e-9 < self._earliest:
+            return []
         out = []
+        earliest = math.inf
         for msg_id, t in self.next_due.items():
             if now + 1e-9 >= t:
                 out.append(msg_id)
@@ -134,6 +142,9 @@ class Streams:
                 if t < now:  # fell behind (large time step): do not burst
                     t = now + iv
                 self.next_due[msg_id] = t
+            if t < earliest:
+                earliest = t
+        self._earliest = earliest
         return out
 
 

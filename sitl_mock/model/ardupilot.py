@@ -29,11 +29,12 @@ Fitted to the recordings:
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-from sitl_mock.model.base import GRAVITY, Airframe, Target, fin, param
+from sitl_mock.model.base import GRAVITY, Airframe, Target, clamp, fin, param
 from sitl_mock.model.disturbance import Wind
 
 #: fitted (see module docstring)
@@ -95,7 +96,7 @@ def sqrt_controller(error: float, p: float, second_ord_lim: float, dt: float) ->
             rate = error * p
     if dt > 0.0:
         lim = abs(error) / dt
-        rate = max(-lim, min(lim, rate))
+        rate = clamp(rate, -lim, lim)
     return rate
 
 
@@ -126,6 +127,14 @@ def _limit_accel_corner_xy(
         along = max(along, -amax)
         cx, cy = _limit2(cx, cy, math.sqrt(max(0.0, amax * amax - along * along)))
     return cx + along * ux, cy + along * uy
+
+
+@functools.lru_cache(maxsize=8)
+def _filter_gains(dt: float) -> tuple[float, float]:
+    """Low-pass gains per step ``dt`` of the velocity error (FLTE) and its derivative (FLTD)."""
+    ke = dt / (dt + 1.0 / (2.0 * math.pi * VEL_FILT_E))
+    kd = dt / (dt + 1.0 / (2.0 * math.pi * VEL_FILT_D))
+    return ke, kd
 
 
 class ArduPilotModel(Airframe):
@@ -283,13 +292,13 @@ class ArduPilotModel(Airframe):
             vt = iv[2]
             if mode in ("pos", "hold"):
                 c = sqrt_controller(ip[2] - dp[2], 0.5 * jmax / amax, 0.5 * amax, dt)
-                vt += max(-vup, min(vdown, c))
+                vt += clamp(c, -vup, vdown)
             ev = vt - dv[2]
             c = sqrt_controller(ev, jmax / amax, jmax, dt)
-            t = max(-amax, min(amax, c)) + ia[2]
+            t = clamp(c, -amax, amax) + ia[2]
         d = t - da[2]
         step = jmax * dt
-        da[2] += max(-step, min(step, d))
+        da[2] += clamp(d, -step, step)
 
     def _advance(self, dt: float) -> None:
         """``update_pos_vel_accel``: move the input target and the desired state by ``dt``."""
@@ -326,31 +335,31 @@ class ArduPilotModel(Airframe):
         dp, dv, da = self._dp, self._dv, self._da
         # speed limits on the shaped velocity
         dv[0], dv[1] = _limit2(dv[0], dv[1], vmax)
-        dv[2] = max(-vup, min(vdown, dv[2]))
+        dv[2] = clamp(dv[2], -vup, vdown)
         # xy: P position, PID velocity (AC_PID_2D with error / derivative filters)
-        ke = dt / (dt + 1.0 / (2.0 * math.pi * VEL_FILT_E))
-        kd = dt / (dt + 1.0 / (2.0 * math.pi * VEL_FILT_D))
-        ef = self._eflt
-        df = self._dflt
+        ke, kd = _filter_gains(dt)
+        ax = self._pid_xy(0, dt, ke, kd, est[0], est[3])
+        ay = self._pid_xy(1, dt, ke, kd, est[1], est[4])
         vi = self._vi
-        acc = [0.0, 0.0, 0.0]
-        for i in (0, 1):
-            vt = dv[i] + g.pos_xy * (dp[i] - est[i])
-            prev = ef[i]
-            ef[i] += ke * (vt - est[3 + i] - ef[i])
-            df[i] += kd * ((ef[i] - prev) / dt - df[i])
-            vi[i] += g.vel_xy_i * ef[i] * dt
-            acc[i] = da[i] + g.vel_xy_p * ef[i] + vi[i] + g.vel_xy_d * df[i]
-        ilim = 10.0  # PSC_VELXY_IMAX 1000 cm/s^2
-        vi[0], vi[1] = _limit2(vi[0], vi[1], ilim)
-        amax_xy = GRAVITY * math.tan(lim.angle_max)
-        acc[0], acc[1] = _limit2(acc[0], acc[1], amax_xy)
+        vi[0], vi[1] = _limit2(vi[0], vi[1], 10.0)  # PSC_VELXY_IMAX 1000 cm/s^2
+        ax, ay = _limit2(ax, ay, GRAVITY * math.tan(lim.angle_max))
         # z: P position, P velocity (filtered error), acceleration loop folded into the lag
+        ef = self._eflt
         vt = dv[2] + g.pos_z * (dp[2] - est[2])
         ef[2] += ke * (vt - est[5] - ef[2])
-        acc[2] = da[2] + g.vel_z_p * ef[2]
-        acc[2] = max(-GRAVITY, min(0.8 * GRAVITY, acc[2]))
-        return acc[0], acc[1], acc[2]
+        az = da[2] + g.vel_z_p * ef[2]
+        return ax, ay, clamp(az, -GRAVITY, 0.8 * GRAVITY)
+
+    def _pid_xy(self, i: int, dt: float, ke: float, kd: float, p: float, v: float) -> float:
+        """Horizontal axis ``i`` of ``update_xy_controller``: the acceleration for the
+        estimated position ``p`` and velocity ``v`` (updates the filters and integrator)."""
+        g = self.gains
+        ef, df, vi = self._eflt, self._dflt, self._vi
+        prev = ef[i]
+        e = ef[i] = prev + ke * (self._dv[i] + g.pos_xy * (self._dp[i] - p) - v - prev)
+        df[i] += kd * ((e - prev) / dt - df[i])
+        vi[i] += g.vel_xy_i * e * dt
+        return self._da[i] + g.vel_xy_p * e + vi[i] + g.vel_xy_d * df[i]
 
     def step(self, dt: float, target: Target | None, thrust: bool = True) -> None:
         """Advance by ``dt`` (armed = ``thrust``) tracking ``target`` on the estimate."""

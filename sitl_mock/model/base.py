@@ -20,12 +20,22 @@ from collections.abc import Mapping
 from sitl_mock.model.disturbance import Wind
 from sitl_mock.model.ideal import GRAVITY, NAN, Target, thrust_attitude, wrap_pi
 
-__all__ = ["Airframe", "GRAVITY", "NAN", "Target", "fin", "param"]
+__all__ = ["Airframe", "GRAVITY", "INF", "NAN", "Target", "clamp", "fin", "param"]
+
+
+INF = math.inf
 
 
 def fin(x: float) -> bool:
-    """True for a finite float (not NaN, not +-inf)."""
-    return x == x and -math.inf < x < math.inf
+    """True for a finite float (not NaN, not +-inf); hot paths inline ``-INF < x < INF``."""
+    return -INF < x < INF
+
+
+def clamp(x: float, lo: float, hi: float) -> float:
+    """``max(lo, min(hi, x))`` exactly (NaN and signed zeros included), for less than the
+    two builtin calls cost."""
+    m = x if x < hi else hi
+    return m if m > lo else lo
 
 
 def param(params: Mapping[str, float] | None, name: str, default: float) -> float:
@@ -110,16 +120,18 @@ class Airframe:
 
     # -- integration -----------------------------------------------------------------------
     def _yaw_step(self, dt: float, target: Target) -> None:
-        if fin(target.yaw):
-            r = self.yaw_p * wrap_pi(target.yaw - self.yaw)
-            if fin(target.yaw_rate):
-                r += target.yaw_rate
-        elif fin(target.yaw_rate):
-            r = target.yaw_rate
+        yaw = target.yaw
+        yaw_rate = target.yaw_rate
+        if -INF < yaw < INF:
+            r = self.yaw_p * wrap_pi(yaw - self.yaw)
+            if -INF < yaw_rate < INF:
+                r += yaw_rate
+        elif -INF < yaw_rate < INF:
+            r = yaw_rate
         else:
             r = 0.0
         rmax = self.yaw_rate_max
-        r = max(-rmax, min(rmax, r))
+        r = clamp(r, -rmax, rmax)
         self.yaw_rate = r
         self.yaw = wrap_pi(self.yaw + r * dt)
 

@@ -32,11 +32,12 @@ Fitted to the recordings (the only constants not read from parameters):
 from __future__ import annotations
 
 import enum
+import functools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-from sitl_mock.model.base import GRAVITY, Airframe, Target, fin, param
+from sitl_mock.model.base import GRAVITY, INF, NAN, Airframe, Target, clamp, param
 from sitl_mock.model.disturbance import Wind
 
 #: fitted (see module docstring)
@@ -162,7 +163,7 @@ class PX4Model(Airframe):
 
     def _reset_controller(self) -> None:
         self._vint = [0.0, 0.0, 0.0]
-        self._vlp_prev: list[float] | None = None
+        self._vlp_prev: tuple[float, float, float] | None = None
         self._vdot = [0.0, 0.0, 0.0]
         self._tstate = TakeoffState.DISARMED if self.on_ground else TakeoffState.FLIGHT
         self._armed = not self.on_ground
@@ -171,6 +172,7 @@ class PX4Model(Airframe):
         self._zbuf_n = max(0, int(round(INPUT_DELAY_Z / 0.004)))
         self._zbuf: list[Target | None] = []
         self._zi = 0
+        self._merged: tuple[Target, Target, Target] | None = None
 
     def _delayed_z(self, target: Target | None) -> Target | None:
         """The target received INPUT_DELAY_Z ago (vertical axis)."""
@@ -189,105 +191,114 @@ class PX4Model(Airframe):
         """``TakeoffHandling::updateTakeoffState`` (fallthrough switch) and ramp progress."""
         lim = self.limits
         if not armed:
-            self._tstate = TakeoffState.DISARMED
+            self._tstate = _DISARMED
             self._time_armed = 0.0
             return
         self._time_armed += dt
         s = self._tstate
-        if s == TakeoffState.DISARMED:
-            s = TakeoffState.SPOOLUP
-        if s == TakeoffState.SPOOLUP and self._time_armed >= lim.spoolup_time:
-            s = TakeoffState.READY_FOR_TAKEOFF
-        if s == TakeoffState.READY_FOR_TAKEOFF and want_takeoff:
-            s = TakeoffState.RAMPUP
+        if s == _DISARMED:
+            s = _SPOOLUP
+        if s == _SPOOLUP and self._time_armed >= lim.spoolup_time:
+            s = _READY
+        if s == _READY and want_takeoff:
+            s = _RAMPUP
             self._ramp = 0.0
-        if s == TakeoffState.RAMPUP:
+        if s == _RAMPUP:
             if lim.tko_ramp_t > dt:
                 self._ramp += dt / lim.tko_ramp_t
             else:
                 self._ramp = 1.0
             if self._ramp >= 1.0:
-                s = TakeoffState.FLIGHT
-        if s == TakeoffState.FLIGHT and self.on_ground and not want_takeoff:
-            s = TakeoffState.READY_FOR_TAKEOFF  # landed again
+                s = _FLIGHT
+        if s == _FLIGHT and self.on_ground and not want_takeoff:
+            s = _READY  # landed again
         self._tstate = s
 
     def _speed_up(self) -> float:
         """``TakeoffHandling::updateRamp``: upward velocity limit (m/s, may be negative)."""
         lim = self.limits
         vz_init = -GRAVITY / max(self.gains.vel_z_p, 0.01)
-        if self._tstate < TakeoffState.RAMPUP:
+        if self._tstate < _RAMPUP:
             return vz_init
-        if self._tstate == TakeoffState.RAMPUP and self._ramp < 1.0:
+        if self._tstate == _RAMPUP and self._ramp < 1.0:
             return vz_init + self._ramp * (lim.vel_up - vz_init)
         return lim.vel_up
 
     # -- control ---------------------------------------------------------------------------
+    # Scalar code on purpose, with ``-INF < x < INF`` as the finiteness test (False for NaN):
+    # it runs 250 times a second per vehicle.
     def _control(
         self, dt: float, target: Target, est: tuple[float, float, float, float, float, float]
     ) -> tuple[float, float, float]:
         """PositionControl::update (position P, velocity PID, acceleration -> thrust)."""
         g = self.gains
+        s0, s1, s2 = self._position_control(target, est)
+        # _velocityControl
+        vint = self._vint
+        vint[2] = clamp(vint[2], -GRAVITY, GRAVITY)
+        vd = self._vdot
+        tax, tay, taz = target.acceleration
+        tvz = target.velocity[2]
+        ffx = tax if -INF < tax < INF else NAN
+        ffy = tay if -INF < tay < INF else NAN
+        rampup_vz = self._tstate == _RAMPUP and -INF < tvz < INF
+        ffz = taz if -INF < taz < INF and not rampup_vz else NAN
+        e0, a0 = _pid(s0, est[3], vint[0], vd[0], g.vel_xy_p, g.vel_xy_d, ffx)
+        e1, a1 = _pid(s1, est[4], vint[1], vd[1], g.vel_xy_p, g.vel_xy_d, ffy)
+        e2, a2 = _pid(s2, est[5], vint[2], vd[2], g.vel_z_p, g.vel_z_d, ffz)
+        return self._acceleration_control(dt, a0, a1, a2, e0, e1, e2)
+
+    def _position_control(
+        self, target: Target, est: tuple[float, float, float, float, float, float]
+    ) -> tuple[float, float, float]:
+        """``_positionControl``: the limited velocity setpoint (NaN: axis not controlled)."""
+        g = self.gains
         lim = self.limits
-        px, py, pz, vx, vy, vz = est
-        tp = target.position
-        tv = target.velocity
-        ta = target.acceleration
-        rampup = self._tstate == TakeoffState.RAMPUP
-        # _positionControl
-        pxy = (g.pos_xy * (tp[0] - px), g.pos_xy * (tp[1] - py)) if fin(tp[0]) else (0.0, 0.0)
-        vsp = [NAN3[0], NAN3[1], NAN3[2]]
-        for i in (0, 1):
-            if fin(tp[i]):
-                vsp[i] = pxy[i] + (tv[i] if fin(tv[i]) else 0.0)
-            elif fin(tv[i]):
-                vsp[i] = tv[i]
-        if fin(tp[2]):
-            vsp[2] = g.pos_z * (tp[2] - pz) + (tv[2] if fin(tv[2]) else 0.0)
-        elif fin(tv[2]):
-            vsp[2] = tv[2]
-        vmax = min(lim.vel_xy, target.speed_xy)
-        if vsp[0] == vsp[0]:
-            vsp[0], vsp[1] = _constrain_xy(pxy, (vsp[0] - pxy[0], vsp[1] - pxy[1]), vmax)
-        if vsp[2] == vsp[2]:
+        tpx, tpy, tpz = target.position
+        tvx, tvy, tvz = target.velocity
+        if -INF < tpx < INF:
+            px, py = g.pos_xy * (tpx - est[0]), g.pos_xy * (tpy - est[1])
+        else:
+            px = py = 0.0
+        s0 = _axis_setpoint(tpx, tvx, px)
+        s1 = _axis_setpoint(tpy, tvy, py)
+        s2 = _axis_setpoint(tpz, tvz, g.pos_z * (tpz - est[2]))
+        if s0 == s0:
+            s0, s1 = _constrain_xy(px, py, s0 - px, s1 - py, min(lim.vel_xy, target.speed_xy))
+        if s2 == s2:
             up = min(self._speed_up(), lim.vel_up, target.speed_up)
             down = max(min(lim.vel_down, target.speed_down), 0.0)
             # math::constrain(v, -up, down) as PX4 writes it (lower bound wins if crossed)
-            v2 = vsp[2]
-            vsp[2] = -up if v2 < -up else (down if v2 > down else v2)
-        # _velocityControl
-        vint = self._vint
-        vint[2] = max(-GRAVITY, min(GRAVITY, vint[2]))
-        vd = self._vdot
-        ev = [0.0, 0.0, 0.0]
-        acc = [0.0, 0.0, 0.0]
-        for i in range(3):
-            kp, kd = (g.vel_z_p, g.vel_z_d) if i == 2 else (g.vel_xy_p, g.vel_xy_d)
-            a_ff = ta[i] if fin(ta[i]) and not (i == 2 and rampup and fin(tv[2])) else NAN3[0]
-            if vsp[i] == vsp[i]:
-                e = vsp[i] - est[3 + i]
-                ev[i] = e
-                pid = kp * e + vint[i] - kd * vd[i]
-                acc[i] = pid + (a_ff if a_ff == a_ff else 0.0)
-            else:
-                acc[i] = a_ff if a_ff == a_ff else 0.0
-        # _accelerationControl: body z from (-ax, -ay, g), tilt limit, collective thrust
+            s2 = -up if s2 < -up else (down if s2 > down else s2)
+        return s0, s1, s2
+
+    def _acceleration_control(
+        self, dt: float, a0: float, a1: float, a2: float, e0: float, e1: float, e2: float
+    ) -> tuple[float, float, float]:
+        """``_accelerationControl`` + thrust saturation: the acceleration the thrust gives
+        for the demanded ``a``; integrates the velocity errors ``e`` with anti-windup."""
+        g = self.gains
+        lim = self.limits
+        # body z from (-ax, -ay, g), tilt limit, collective thrust
         h = lim.thr_hover
-        bx, by, bz = -acc[0], -acc[1], GRAVITY
+        bx, by, bz = -a0, -a1, GRAVITY
         n = math.sqrt(bx * bx + by * by + bz * bz)
         bx, by, bz = bx / n, by / n, bz / n
-        tilt_max = lim.tilt if self._tstate >= TakeoffState.FLIGHT else lim.tilt_land
-        if bz < math.cos(tilt_max):
-            s = math.hypot(bx, by)
-            k = math.sin(tilt_max) / s
-            bx, by, bz = bx * k, by * k, math.cos(tilt_max)
-        thr_z_ned = acc[2] * (h / GRAVITY) - h
-        thr_min = lim.thr_min if self._tstate >= TakeoffState.FLIGHT else 0.0
-        coll = min(thr_z_ned / bz, -thr_min)
+        flight = self._tstate >= _FLIGHT
+        tilt_max = lim.tilt if flight else lim.tilt_land
+        cos_max = math.cos(tilt_max)
+        if bz < cos_max:
+            k = math.sin(tilt_max) / math.hypot(bx, by)
+            bx, by, bz = bx * k, by * k, cos_max
+        thr_z_ned = a2 * (h / GRAVITY) - h
+        thr_min = lim.thr_min if flight else 0.0
+        coll = thr_z_ned / bz
+        if -thr_min < coll:  # min(coll, -thr_min) without the builtin's cost, NaN alike
+            coll = -thr_min
         tx, ty, tz = bx * coll, by * coll, bz * coll
         # anti-windup z: thrust at a limit and the error pushing further
-        if (tz >= -thr_min and ev[2] >= 0.0) or (tz <= -lim.thr_max and ev[2] <= 0.0):
-            ev[2] = 0.0
+        if (tz >= -thr_min and e2 >= 0.0) or (tz <= -lim.thr_max and e2 <= 0.0):
+            e2 = 0.0
         # vertical priority, horizontal margin
         txy = math.hypot(tx, ty)
         tmax2 = lim.thr_max * lim.thr_max
@@ -300,23 +311,23 @@ class PX4Model(Airframe):
         kg = GRAVITY / h
         ax, ay, az = tx * kg, ty * kg, tz * kg + GRAVITY
         # tracking anti-windup horizontally (Rundqwist)
-        if acc[0] * acc[0] + acc[1] * acc[1] > ax * ax + ay * ay:
+        if a0 * a0 + a1 * a1 > ax * ax + ay * ay:
             arw = 2.0 / max(g.vel_xy_p, 1e-6)
-            ev[0] -= arw * (acc[0] - ax)
-            ev[1] -= arw * (acc[1] - ay)
-        vint[0] += ev[0] * g.vel_xy_i * dt
-        vint[1] += ev[1] * g.vel_xy_i * dt
-        vint[2] += ev[2] * g.vel_z_i * dt
+            e0 -= arw * (a0 - ax)
+            e1 -= arw * (a1 - ay)
+        vint = self._vint
+        vint[0] += e0 * g.vel_xy_i * dt
+        vint[1] += e1 * g.vel_xy_i * dt
+        vint[2] += e2 * g.vel_z_i * dt
         return ax, ay, az
 
     def _update_vdot(self, dt: float, vx: float, vy: float, vz: float) -> None:
         """Velocity derivative low-passed at MPC_VELD_LP (set_vehicle_states)."""
         prev = self._vlp_prev
-        self._vlp_prev = [vx, vy, vz]
+        self._vlp_prev = (vx, vy, vz)
         if prev is None or dt <= 0.0:
             return
-        fc = self.limits.veld_lp
-        k = 1.0 if fc <= 0.0 else dt / (dt + 1.0 / (2.0 * math.pi * fc))
+        k = _lowpass_gain(dt, self.limits.veld_lp)
         d = self._vdot
         d[0] += k * ((vx - prev[0]) / dt - d[0])
         d[1] += k * ((vy - prev[1]) / dt - d[1])
@@ -330,38 +341,19 @@ class PX4Model(Airframe):
             nz.step(dt)  # type: ignore[attr-defined]
         est = self._est()
         self._update_vdot(dt, est[3], est[4], est[5])
-        want = False
-        if thrust and target is not None:
-            tp, tv, ta = target.position, target.velocity, target.acceleration
-            want = (
-                (fin(tp[2]) and tp[2] < est[2])
-                or (not fin(tp[2]) and fin(tv[2]) and tv[2] < 0.0)
-                or (not fin(tp[2]) and not fin(tv[2]) and fin(ta[2]) and ta[2] < 0.0)
-            )
-        was_flying = self._tstate >= TakeoffState.FLIGHT
+        want = thrust and target is not None and _wants_up(target, est[2])
+        was_flying = self._tstate >= _FLIGHT
         self._update_takeoff(dt, thrust, want or (was_flying and not self.on_ground))
         if not thrust:
             self._vint = [0.0, 0.0, 0.0]
             self._integrate(dt, (0.0, 0.0, 0.0), False)
             return
-        if self._tstate < TakeoffState.RAMPUP:
+        if self._tstate < _RAMPUP:
             # not_taken_off: empty setpoint with a high downward acceleration, no integral
             self._vint = [0.0, 0.0, 0.0]
             self._integrate(dt, (0.0, 0.0, GRAVITY), True)
             return
-        tz = self._delayed_z(target)
-        target = self._delayed(target)
-        if tz is not target and tz is not None and target is not None:
-            target = Target(
-                position=(target.position[0], target.position[1], tz.position[2]),
-                velocity=(target.velocity[0], target.velocity[1], tz.velocity[2]),
-                acceleration=(target.acceleration[0], target.acceleration[1], tz.acceleration[2]),
-                yaw=target.yaw,
-                yaw_rate=target.yaw_rate,
-                speed_xy=target.speed_xy,
-                speed_up=tz.speed_up,
-                speed_down=tz.speed_down,
-            )
+        target = self._delayed_target(target)
         if target is None:
             self._integrate(dt, self._hover_cmd(), True)
             return
@@ -369,29 +361,94 @@ class PX4Model(Airframe):
         self._yaw_step(dt, target)
         self._integrate(dt, cmd, True)
 
+    def _delayed_target(self, target: Target | None) -> Target | None:
+        """The target as the controller sees it: horizontal axes and yaw INPUT_DELAY old,
+        the vertical axis INPUT_DELAY_Z old (one merged object per pair of inputs)."""
+        tz = self._delayed_z(target)
+        target = self._delayed(target)
+        if tz is target or tz is None or target is None:
+            return target
+        merged = self._merged
+        if merged is not None and merged[0] is target and merged[1] is tz:
+            return merged[2]
+        out = Target(
+            position=(target.position[0], target.position[1], tz.position[2]),
+            velocity=(target.velocity[0], target.velocity[1], tz.velocity[2]),
+            acceleration=(target.acceleration[0], target.acceleration[1], tz.acceleration[2]),
+            yaw=target.yaw,
+            yaw_rate=target.yaw_rate,
+            speed_xy=target.speed_xy,
+            speed_up=tz.speed_up,
+            speed_down=tz.speed_down,
+        )
+        self._merged = (target, tz, out)
+        return out
 
-NAN3 = (math.nan, math.nan, math.nan)
+
+NAN3 = (NAN, NAN, NAN)
+_DISARMED = TakeoffState.DISARMED
+_SPOOLUP = TakeoffState.SPOOLUP
+_READY = TakeoffState.READY_FOR_TAKEOFF
+_RAMPUP = TakeoffState.RAMPUP
+_FLIGHT = TakeoffState.FLIGHT
+
+
+@functools.lru_cache(maxsize=16)
+def _lowpass_gain(dt: float, fc: float) -> float:
+    """Gain per step ``dt`` of a first-order low-pass at ``fc`` Hz (1: no filter)."""
+    return 1.0 if fc <= 0.0 else dt / (dt + 1.0 / (2.0 * math.pi * fc))
+
+
+def _wants_up(target: Target, down: float) -> bool:
+    """Offboard ``want_takeoff``: the setpoint asks to go up (position above ``down``, else
+    an upward velocity, else an upward acceleration)."""
+    tpz = target.position[2]
+    if -INF < tpz < INF:
+        return tpz < down
+    tvz = target.velocity[2]
+    if -INF < tvz < INF:
+        return tvz < 0.0
+    return -INF < target.acceleration[2] < 0.0
+
+
+def _axis_setpoint(p: float, v: float, p_term: float) -> float:
+    """One axis of ``_positionControl``: ``p_term + v_ff`` with a position setpoint ``p``,
+    else the velocity setpoint ``v``, else NaN."""
+    if -INF < p < INF:
+        return p_term + (v if -INF < v < INF else 0.0)
+    return v if -INF < v < INF else NAN
+
+
+def _pid(
+    sp: float, v: float, vint: float, vdot: float, kp: float, kd: float, a_ff: float
+) -> tuple[float, float]:
+    """One axis of ``_velocityControl``: (velocity error, acceleration) for the velocity
+    setpoint ``sp`` (NaN: only the feed-forward ``a_ff``, itself NaN when absent)."""
+    if sp == sp:
+        e = sp - v
+        return e, kp * e + vint - kd * vdot + (a_ff if a_ff == a_ff else 0.0)
+    return 0.0, a_ff if a_ff == a_ff else 0.0
 
 
 def _constrain_xy(
-    v0: tuple[float, float], v1: tuple[float, float], vmax: float
+    v0x: float, v0y: float, v1x: float, v1y: float, vmax: float
 ) -> tuple[float, float]:
     """ControlMath::constrainXY: v0 + v1 limited to ``vmax``, v0 (position part) first."""
-    sx, sy = v0[0] + v1[0], v0[1] + v1[1]
+    sx, sy = v0x + v1x, v0y + v1y
     if math.hypot(sx, sy) <= vmax:
         return sx, sy
-    n0 = math.hypot(v0[0], v0[1])
+    n0 = math.hypot(v0x, v0y)
     if n0 >= vmax:
-        return v0[0] / n0 * vmax, v0[1] / n0 * vmax
-    if math.hypot(v1[0] - v0[0], v1[1] - v0[1]) < 0.001:
-        return v0[0] / n0 * vmax, v0[1] / n0 * vmax
+        return v0x / n0 * vmax, v0y / n0 * vmax
+    if math.hypot(v1x - v0x, v1y - v0y) < 0.001:
+        return v0x / n0 * vmax, v0y / n0 * vmax
     if n0 < 0.001:
-        n1 = math.hypot(v1[0], v1[1])
-        return v1[0] / n1 * vmax, v1[1] / n1 * vmax
+        n1 = math.hypot(v1x, v1y)
+        return v1x / n1 * vmax, v1y / n1 * vmax
     # find s >= 0 with |v0 + s u1| = vmax, u1 = v1 / |v1|
-    n1 = math.hypot(v1[0], v1[1])
-    ux, uy = v1[0] / n1, v1[1] / n1
-    b = v0[0] * ux + v0[1] * uy
+    n1 = math.hypot(v1x, v1y)
+    ux, uy = v1x / n1, v1y / n1
+    b = v0x * ux + v0y * uy
     c = n0 * n0 - vmax * vmax
     s = -b + math.sqrt(max(0.0, b * b - c))
-    return v0[0] + s * ux, v0[1] + s * uy
+    return v0x + s * ux, v0y + s * uy
