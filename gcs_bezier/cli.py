@@ -1,9 +1,10 @@
 """Command line: ``gcs-bezier plan | check | bench | demo | fly | report | export``.
 
 Exit statuses: :data:`EXIT_CODES`, the one table both ``--help`` texts print (``fly`` adds
-3 to 6 to the planner's 0, 1, 2 and 130), and :func:`exit_status`, the one place an error
-becomes one. A plan that is not certified is never written. The demo harness is
-:mod:`gcs_bezier.demo`.
+3 to 6 to the planner's 0, 1, 2 and 130), :func:`exit_status`, the one place an error
+becomes one, and :func:`flight_status`, the one place how a flight ended (the service's
+:class:`~gcs_bezier.service.Outcome`) becomes one. A plan that is not certified is never
+written. The demo harness is :mod:`gcs_bezier.demo`.
 """
 
 from __future__ import annotations
@@ -37,12 +38,12 @@ from .plan import Plan
 
 if TYPE_CHECKING:
     from .mission import Mission
-    from .service import FlightConfig
+    from .service import FlightConfig, FlightResult, Outcome
 
 PROG = "gcs-bezier"
 SOLVERS = ("auto", "daqp", "piqp", "osqp")
 EXIT_OK, EXIT_NO_PLAN, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
-#: ``fly`` only (the same numbers as :mod:`gcs_bezier.service.config`, which a test compares)
+#: ``fly`` only: how a flight ended (:data:`OUTCOME_STATUSES`)
 EXIT_NOT_READY, EXIT_ABORTED, EXIT_NOT_ARRIVED, EXIT_SAFETY = 3, 4, 5, 6
 #: the output pipe was closed early (``gcs-bezier check ... | head``): 128 + SIGPIPE
 EXIT_PIPE = 141
@@ -58,8 +59,21 @@ EXIT_CODES: tuple[tuple[int, str], ...] = (
     (EXIT_INTERRUPTED, "interrupted (Ctrl-C, SIGTERM; fly: the fleet holds first)"),
     (EXIT_PIPE, "the output pipe was closed early"),
 )
-#: the statuses ``gcs-bezier fly`` can end with
-FLY_EXIT_CODES = (0, 1, 2, 3, 4, 5, 6, 130)
+#: how a flight ends (a :class:`~gcs_bezier.service.Outcome`, by name: the service is not
+#: imported for the planner's commands) and the exit status ``fly`` ends with: the one table
+#: from outcomes to statuses (a test checks it names every outcome once)
+OUTCOME_STATUSES: dict[str, int] = {
+    "OK": EXIT_OK,
+    "NO_PLAN": EXIT_NO_PLAN,
+    "UNUSABLE_MISSION": EXIT_USAGE,
+    "NOT_READY": EXIT_NOT_READY,
+    "ABORTED": EXIT_ABORTED,
+    "NOT_ARRIVED": EXIT_NOT_ARRIVED,
+    "SAFETY": EXIT_SAFETY,
+    "INTERRUPTED": EXIT_INTERRUPTED,
+}
+#: the statuses ``gcs-bezier fly`` can end with (its bad options and files: 2, Ctrl-C: 130)
+FLY_EXIT_CODES = tuple(sorted(set(OUTCOME_STATUSES.values())))
 
 
 def exit_status_text(codes: Sequence[int] | None = None) -> str:
@@ -542,14 +556,27 @@ def cmd_fly(args: argparse.Namespace) -> int:
     except asyncio.CancelledError:
         err(f"{PROG}: interrupted")
         return EXIT_INTERRUPTED
+    status = flight_status(result.outcome)
     out = sys.stdout if result.ok else sys.stderr
-    print("\n".join(result.lines(float(mission.limits.safety_distance))), file=out)
+    print("\n".join(flight_lines(result, status, float(mission.limits.safety_distance))), file=out)
     targets = [plan_out] if plan_out is not None else []
     targets += [Path(args.log) / FLIGHT_PLAN_NAME] if args.log else []
     if result.plan is not None:
         for path in targets:
             _save_flight_plan(result.plan, path)
-    return result.status
+    return status
+
+
+def flight_status(outcome: Outcome) -> int:
+    """The exit status ``fly`` ends with after a flight that ended with ``outcome``
+    (:data:`OUTCOME_STATUSES`)."""
+    return OUTCOME_STATUSES[outcome.name]
+
+
+def flight_lines(result: FlightResult, status: int, safety_distance: float) -> list[str]:
+    """The service's summary of ``result``, its first line followed by the exit status
+    (``result: FAILED: aborted (exit 4)``)."""
+    return [f"{result.outcome.result_line} (exit {status})", *result.details(safety_distance)]
 
 
 def _flight_config(

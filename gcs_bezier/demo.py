@@ -276,7 +276,7 @@ def _failures(mission: Mission, flight: DemoFlight, reported: bool) -> list[str]
     result, truth_sep = flight.result, flight.truth_separation
     reasons = []
     if not result.ok:
-        reasons.append(f"the flight failed (exit {result.status}): {result.reason}")
+        reasons.append(f"the flight failed ({result.outcome.value}): {result.reason}")
     far = [
         d.id
         for d, dist in zip(mission.drones, flight.arrival, strict=True)

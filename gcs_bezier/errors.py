@@ -4,9 +4,10 @@
 Every exception gcs_bezier raises on purpose derives from :class:`GcsBezierError` (keeping
 its other bases, such as :class:`ValueError`), and its message is meant for the user as it is.
 No exception carries an exit status: the command line maps each kind to one, in one table
-(:func:`gcs_bezier.cli.exit_status`). (The flight service's ``FlightError`` carries the
-flight's result status, which never leaves the service as an exception: ``fly_mission``
-returns it as ``FlightResult.status``, and ``fly`` exits with it.)
+(:func:`gcs_bezier.cli.exit_status`). (The flight service's ``FlightError`` carries how the
+flight ends, an :class:`~gcs_bezier.service.config.Outcome`, and never leaves the service as
+an exception: ``fly_mission`` returns it as ``FlightResult.outcome``, which the command line
+maps to an exit status in its own table, :func:`gcs_bezier.cli.flight_status`.)
 """
 
 from __future__ import annotations

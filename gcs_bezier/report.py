@@ -81,6 +81,20 @@ SUMMARY_NAME = "summary.txt"
 SEPARATION_STEP = 0.02
 FAR_AWAY = 1.0e9  # m: where a drone without telemetry at an instant is put, apart from all
 _R_IN_SUMMARY = re.compile(r"\(R = ([0-9.eE+-]+) m\)")
+#: the first summary line of a log written before outcomes: ``result: FAILED (exit 4)``
+_LEGACY_RESULT = re.compile(r"^result: (?:OK|FAILED) \(exit (\d+)\)$")
+#: the outcome (:class:`gcs_bezier.service.Outcome`, by name) each exit status on such a line
+#: meant: how old logs are read, not an exit-status table (the command line has the one)
+_LEGACY_OUTCOMES = {
+    0: "OK",
+    1: "NO_PLAN",
+    2: "UNUSABLE_MISSION",
+    3: "NOT_READY",
+    4: "ABORTED",
+    5: "NOT_ARRIVED",
+    6: "SAFETY",
+    130: "INTERRUPTED",
+}
 
 
 class ReportError(GcsBezierError):
@@ -421,7 +435,20 @@ def flight_facts(
     r, r_source = _safety_distance(rows, world, source)
     summary = [x for x in rows if x["kind"] == "summary"]
     lines = [str(x) for x in summary[-1].get("lines", [])] if summary else []
-    return world, r, r_source, lines
+    return world, r, r_source, [result_line(lines[0]), *lines[1:]] if lines else []
+
+
+def result_line(line: str) -> str:
+    """A summary's first line in today's words: one written before outcomes (``result:
+    FAILED (exit 4)``) as the outcome its status meant (``result: FAILED: aborted``); any
+    other line as it is."""
+    m = _LEGACY_RESULT.match(line)
+    name = _LEGACY_OUTCOMES.get(int(m.group(1))) if m else None
+    if name is None:
+        return line
+    from .service.config import Outcome  # only for old logs: the service is slow to import
+
+    return Outcome[name].result_line
 
 
 MissionClock = Callable[[np.ndarray], np.ndarray]

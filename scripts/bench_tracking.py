@@ -55,6 +55,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from gcs_bezier.bench import machine_line  # noqa: E402
+from gcs_bezier.cli import flight_status  # noqa: E402
 from gcs_bezier.mission import parse_mission  # noqa: E402
 from gcs_bezier.report import ReportError, analyse  # noqa: E402
 from gcs_bezier.service import FlightConfig, fly_mission  # noqa: E402
@@ -209,8 +210,8 @@ async def fly(run: Run, data: dict, out: Path, wind: dict | None = None) -> None
             ),
             wall_limit,
         )
-    run.status = str(result.status)
-    if result.status != 0:
+    run.status = str(flight_status(result.outcome))
+    if not result.ok:
         run.reason = result.reason
     try:
         run.clock_rate, run.telemetry_age, run.telemetry_age_p99 = ground_health(

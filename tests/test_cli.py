@@ -445,6 +445,8 @@ def test_demo_flies_the_example_against_the_mock(
     assert "paper_ex2_five_drones (5 drones)" in summary and "min separation" in summary
     out = captured.out
     assert "demo: OK" in out and "(px4 model)" in out
+    # the flight's outcome, not an exit status of its own (the demo's is 0 or 1)
+    assert re.search(r"^result: OK$", out, re.M) and re.search(r"^flight result +OK$", out, re.M)
     certified = float(re.search(r"certified by the plan +>= ([0-9.]+) m", out).group(1))
     e = float(re.search(r"\(R 2 m \+ 2e, e = ([0-9.]+) m\)", out).group(1))
     assert certified == pytest.approx(2.0 + 2 * e) and 0 < e <= 0.6

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import asyncio
 import math
+import re
 from collections.abc import Coroutine
 from pathlib import Path
 from typing import Any
@@ -16,13 +17,7 @@ import yaml
 
 from gcs_bezier import cli
 from gcs_bezier.mission import parse_mission
-from gcs_bezier.service import (
-    EXIT_INTERRUPTED,
-    EXIT_NOT_READY,
-    EXIT_OK,
-    FlightConfig,
-    FlightService,
-)
+from gcs_bezier.service import FlightConfig, FlightService, Outcome
 from sitl_mock import MockFleet, free_port_block
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -100,9 +95,9 @@ def test_on_abort_rtl_returns_every_drone_to_its_launch_point(flavor: str) -> No
             service = FlightService(mission, _config(speed), say=lines.append)
             flight = asyncio.create_task(service.run())
             await _following(service, flight, 1.0)
-            service.request_abort("test: operator stop", EXIT_INTERRUPTED)
+            service.request_abort("test: operator stop", Outcome.INTERRUPTED)
             result = await flight
-            assert result.status == EXIT_INTERRUPTED, result.reason
+            assert result.outcome is Outcome.INTERRUPTED, result.reason
             rtl = "AUTO.RTL" if px4 else "RTL"
             for d in mission.drones:
                 assert any(f"{d.id}: returning to launch" in ln and rtl in ln for ln in lines)
@@ -168,8 +163,10 @@ def test_dry_run_saves_the_plan_it_certified(
             assert math.dist(start[:2], p[:2]) < 0.5
         return status
 
-    assert _run(main()) == EXIT_OK
-    assert "plan: " in capsys.readouterr().out
+    assert _run(main()) == cli.EXIT_OK
+    out = capsys.readouterr().out
+    assert "plan: " in out
+    assert re.search(r"^result: OK \(exit 0\)$", out, re.M), out  # the status fly exits with
 
 
 def test_fly_log_keeps_the_mission_and_plan_and_report_uses_them(
@@ -192,7 +189,7 @@ def test_fly_log_keeps_the_mission_and_plan_and_report_uses_them(
         async with _fleet(n, port):
             return await asyncio.to_thread(_fly_cli, [str(path), "--log", str(log)])
 
-    assert _run(main()) == EXIT_OK
+    assert _run(main()) == cli.EXIT_OK
     given = (tmp_path / "my-mission.yaml").read_text()
     assert (log / "mission.yaml").read_text() == given  # the mission as given, byte for byte
     plan = Plan.load(log / "plan.json")
@@ -200,7 +197,7 @@ def test_fly_log_keeps_the_mission_and_plan_and_report_uses_them(
     drawn: list[Any] = []
     monkeypatch.setattr(report, "draw_geofence", lambda ax, f: drawn.append(f))
     capsys.readouterr()
-    assert cli.main(["report", str(log)]) == EXIT_OK
+    assert cli.main(["report", str(log)]) == cli.EXIT_OK
     out = capsys.readouterr().out
     assert "R unknown" not in out and "R = 1.75 m" in out
     assert [list(f.min) for f in drawn] == [fence["min"]]
@@ -223,9 +220,10 @@ def test_an_error_is_printed_once(tmp_path: Path, capsys: pytest.CaptureFixture[
             assert all(not v.armed for v in fleet.vehicles)
         return status
 
-    assert _run(main()) == EXIT_NOT_READY
+    assert _run(main()) == cli.EXIT_NOT_READY
     captured = capsys.readouterr()
     both = captured.out + captured.err
     assert both.count("20 m allowed") == 1, both
     assert "preflight failed" in captured.err and "error:" not in captured.out
+    assert re.search(r"^result: FAILED: not ready \(exit 3\)$", captured.err, re.M)
     assert "preflight ok" not in both  # d2 passed its own checks, but the fleet failed

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from gcs_bezier import cli
-from gcs_bezier.service import config as service_config
+from gcs_bezier.service import FlightResult, Outcome
 from sitl_mock import cli as mock_cli
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -26,13 +26,46 @@ def _help(argv: list[str], capsys: pytest.CaptureFixture[str]) -> str:
 # ------------------------------------------------------------------------------- exit codes
 
 
-def test_one_table_of_exit_codes_matches_the_service() -> None:
+#: how each flight ends and the exit status documented for it (README, --help): unchanged
+DOCUMENTED_FLY_STATUSES = {
+    Outcome.OK: 0,
+    Outcome.NO_PLAN: 1,
+    Outcome.UNUSABLE_MISSION: 2,
+    Outcome.NOT_READY: 3,
+    Outcome.ABORTED: 4,
+    Outcome.NOT_ARRIVED: 5,
+    Outcome.SAFETY: 6,
+    Outcome.INTERRUPTED: 130,
+}
+
+
+def test_one_table_maps_every_flight_outcome_to_its_documented_exit_code() -> None:
     table = dict(cli.EXIT_CODES)
     assert len(table) == len(cli.EXIT_CODES)  # one line per status
     assert set(cli.FLY_EXIT_CODES) <= set(table)
-    for name in ("OK", "NO_PLAN", "USAGE", "NOT_READY", "ABORTED", "NOT_ARRIVED", "SAFETY"):
-        assert getattr(cli, f"EXIT_{name}") == getattr(service_config, f"EXIT_{name}")
-    assert cli.EXIT_INTERRUPTED == service_config.EXIT_INTERRUPTED
+    assert sorted(cli.OUTCOME_STATUSES) == sorted(o.name for o in Outcome)  # each one, once
+    assert {o: cli.flight_status(o) for o in Outcome} == DOCUMENTED_FLY_STATUSES
+    assert cli.FLY_EXIT_CODES == (0, 1, 2, 3, 4, 5, 6, 130)
+
+
+def test_the_service_and_the_web_view_name_no_exit_status() -> None:
+    """Exit statuses belong to the command line: the service and the live view say how a
+    flight ends (:class:`Outcome`), never with an ``EXIT_`` name."""
+    sources = sorted((ROOT / "gcs_bezier" / "service").rglob("*.py"))
+    sources += sorted((ROOT / "gcs_bezier" / "web").rglob("*.py"))
+    assert len(sources) > 10
+    named = [p.name for p in sources if re.search(r"\bEXIT_[A-Z]", p.read_text("utf-8"))]
+    assert not named, named
+
+
+def test_the_result_line_says_the_outcome_and_fly_adds_its_exit_status() -> None:
+    ok = FlightResult(Outcome.OK, drones={})
+    assert ok.ok and ok.lines() == ["result: OK"]
+    held = FlightResult(Outcome.ABORTED, reason="d2: link lost")
+    assert not held.ok
+    assert held.lines() == ["result: FAILED: aborted", "reason: d2: link lost"]
+    assert cli.flight_lines(held, 4, 2.0) == ["result: FAILED: aborted (exit 4)", *held.lines()[1:]]
+    assert [o for o in Outcome if FlightResult(o).ok] == [Outcome.OK]
 
 
 def test_top_level_help_lists_every_exit_code(capsys: pytest.CaptureFixture[str]) -> None:

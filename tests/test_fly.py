@@ -28,19 +28,9 @@ from flights import (
     write_mission,
 )
 
+from gcs_bezier import cli
 from gcs_bezier.mission import Mission, parse_mission
-from gcs_bezier.service import (
-    EXIT_ABORTED,
-    EXIT_INTERRUPTED,
-    EXIT_NO_PLAN,
-    EXIT_NOT_ARRIVED,
-    EXIT_NOT_READY,
-    EXIT_OK,
-    EXIT_USAGE,
-    FlightService,
-    fly_mission,
-    read_log,
-)
+from gcs_bezier.service import FlightService, Outcome, fly_mission, read_log
 from sitl_mock import MockFleet, free_port_block, min_separation
 
 
@@ -61,7 +51,7 @@ def test_five_drones_flown_to_completion(tmp_path: Path) -> None:
                 say=lambda s: frozen.append(gc.get_freeze_count()),
             )
             rec.close()
-            assert result.status == EXIT_OK, result.reason
+            assert result.outcome is Outcome.OK, result.reason
             # the heap from before the flight (imports, this test session) stayed frozen
             assert min(frozen) > 50_000 and gc.get_freeze_count() == 0
             r = mission.limits.safety_distance
@@ -92,6 +82,8 @@ def test_five_drones_flown_to_completion(tmp_path: Path) -> None:
         lines = read_log(tmp_path / "log" / "flight.jsonl")
         kinds = {line["kind"] for line in lines}
         assert {"setpoint", "telemetry", "tracking", "state", "plan", "summary"} <= kinds
+        summary = [line for line in lines if line["kind"] == "summary"]  # how it ended, by name
+        assert [(s["outcome"], s["lines"][0]) for s in summary] == [("OK", "result: OK")]
         for d in mission.drones:  # the summary's maximum is the logged samples' maximum
             errs = [x["error"] for x in lines if x["kind"] == "tracking" and x["drone"] == d.id]
             assert max(errs) == result.drones[d.id].max_tracking_error
@@ -116,7 +108,7 @@ def test_land_on_arrival_two_drones() -> None:
         mission = parse_mission(data)
         async with MockFleet(n, speed_factor=SPEED, base_port=port, origin=ORIGIN, **FAST) as fleet:
             result = await fly_mission(mission, config(on_arrival="land"), say=lambda s: None)
-            assert result.status == EXIT_OK, result.reason
+            assert result.outcome is Outcome.OK, result.reason
             for v, tr in zip(fleet.vehicles, fleet.truth(), strict=True):
                 assert not v.armed
                 assert tr.down > -0.2  # on the ground
@@ -143,7 +135,7 @@ def test_infeasible_mission_nothing_armed(tmp_path: Path, capsys: Any) -> None:
             assert all(fleet.stats(i).get("setpoints", 0) == 0 for i in range(n))
         return status
 
-    assert run(main()) == EXIT_NO_PLAN
+    assert run(main()) == cli.EXIT_NO_PLAN
     err = capsys.readouterr().err
     assert "no plan for the mission" in err and "R + 2e" in err  # R and the tracking budget
 
@@ -159,7 +151,7 @@ def test_missing_drone_clear_error_nothing_armed(tmp_path: Path, capsys: Any) ->
             assert all(not v.armed for v in fleet.vehicles)
         return status
 
-    assert run(main()) == EXIT_NOT_READY
+    assert run(main()) == cli.EXIT_NOT_READY
     err = capsys.readouterr().err
     assert "d3" in err and "not ready" in err and "no HEARTBEAT" in err
     assert "is the autopilot running, and sending to UDP port" in err  # what to check
@@ -185,7 +177,7 @@ def test_dry_run_plans_and_arms_nothing(tmp_path: Path, capsys: Any) -> None:
             assert all(fleet.stats(i).get("setpoints", 0) == 0 for i in range(n))
         return status
 
-    assert run(main()) == EXIT_OK
+    assert run(main()) == cli.EXIT_OK
     out = capsys.readouterr().out
     assert "plan certified" in out and "dry run" in out
     lines = read_log(tmp_path / "log" / "flight.jsonl")
@@ -196,7 +188,7 @@ def test_mission_without_origin_refused(tmp_path: Path, capsys: Any) -> None:
     data = example_data(free_port_block(1), 1)
     del data["origin"]
     status = fly_cli([str(write_mission(tmp_path, data))])
-    assert status == EXIT_USAGE
+    assert status == cli.EXIT_USAGE
     assert "has no origin" in capsys.readouterr().err
 
 
@@ -212,7 +204,7 @@ def test_drone_origin_too_far_refused() -> None:
             result = await fly_mission(
                 mission, config(max_origin_distance=20.0), say=lambda s: None
             )
-            assert result.status == EXIT_NOT_READY
+            assert result.outcome is Outcome.NOT_READY
             assert "preflight failed" in result.reason and "20 m allowed" in result.reason
             assert not fleet.vehicles[0].armed
 
@@ -222,7 +214,7 @@ def test_drone_origin_too_far_refused() -> None:
 def test_unknown_link_scheme_is_bad_input(tmp_path: Path, capsys: Any) -> None:
     data = example_data(free_port_block(1), 1)
     data["drones"][0]["link"] = "carrier-pigeon://127.0.0.1:1"
-    assert fly_cli([str(write_mission(tmp_path, data))]) == EXIT_USAGE
+    assert fly_cli([str(write_mission(tmp_path, data))]) == cli.EXIT_USAGE
     assert "d1" in capsys.readouterr().err
 
 
@@ -249,7 +241,7 @@ def test_concat_plans_is_continuous() -> None:
 
 
 def test_abort_mid_flight_puts_every_drone_in_hold() -> None:
-    """What Ctrl-C / SIGTERM do (request_abort): frozen setpoints, then hold mode, exit 130."""
+    """What Ctrl-C / SIGTERM do (request_abort): frozen setpoints, then hold mode, interrupted."""
 
     async def main() -> None:
         n = 3
@@ -259,9 +251,9 @@ def test_abort_mid_flight_puts_every_drone_in_hold() -> None:
             service = FlightService(mission, config(), say=lambda s: None)
             flight = asyncio.create_task(service.run())
             await when_following(service)
-            service.request_abort("SIGINT: test", EXIT_INTERRUPTED)
+            service.request_abort("SIGINT: test", Outcome.INTERRUPTED)
             result = await flight
-            assert result.status == EXIT_INTERRUPTED
+            assert result.outcome is Outcome.INTERRUPTED
             for v in fleet.vehicles:
                 assert v.armed and v.mode == "AUTO.LOITER"
             assert all(s.stage == "holding" for s in result.drones.values())
@@ -270,7 +262,7 @@ def test_abort_mid_flight_puts_every_drone_in_hold() -> None:
 
 
 def test_link_loss_of_one_drone_others_hold() -> None:
-    """One vehicle goes silent mid-flight: reported, the others hold, no crash, exit 4."""
+    """One vehicle goes silent mid-flight: reported, the others hold, no crash, aborted."""
 
     async def main() -> None:
         n = 3
@@ -282,7 +274,7 @@ def test_link_loss_of_one_drone_others_hold() -> None:
             await when_following(service)
             fleet.faults(1).outage(fleet.now(), fleet.now() + 120.0)
             result = await flight
-            assert result.status == EXIT_ABORTED
+            assert result.outcome is Outcome.ABORTED
             assert "d2: link lost" in result.reason
             assert result.drones["d2"].stage == "link lost"
             for i in (0, 2):
@@ -306,7 +298,7 @@ def test_a_drone_that_settles_away_from_its_goal_is_not_arrived(tmp_path: Path) 
         lines: list[str] = []
         async with MockFleet(n, speed_factor=SPEED, base_port=port, origin=ORIGIN, **FAST) as fleet:
             result = await fly_mission(mission, config(arrival_tolerance=1e-6), say=lines.append)
-            assert result.status == EXIT_NOT_ARRIVED, result.reason
+            assert result.outcome is Outcome.NOT_ARRIVED, result.reason
             assert result.reason.startswith("not arrived") and "d1" in result.reason
             for d in mission.drones:
                 s = result.drones[d.id]
@@ -322,7 +314,7 @@ def test_a_drone_that_settles_away_from_its_goal_is_not_arrived(tmp_path: Path) 
 def test_a_mission_beyond_the_vehicles_limits_is_refused_before_arming() -> None:
     """The five-drone example asks for 2 m/s vertically; PX4 descends at most at
     MPC_Z_VEL_MAX_DN (1.5 m/s by default): refused in preflight, naming the drone, the
-    parameter and both values, with nothing armed (exit 3)."""
+    parameter and both values, with nothing armed (not ready)."""
 
     async def main() -> None:
         n = 2
@@ -331,7 +323,7 @@ def test_a_mission_beyond_the_vehicles_limits_is_refused_before_arming() -> None
         async with MockFleet(n, speed_factor=SPEED, base_port=port, origin=ORIGIN, **FAST) as fleet:
             fleet.vehicles[1].params["MPC_XY_VEL_MAX"] = 2.0
             result = await fly_mission(mission, config(clamp_limits=False), say=lambda s: None)
-            assert result.status == EXIT_NOT_READY, result.reason
+            assert result.outcome is Outcome.NOT_READY, result.reason
             assert "vehicle limits" in result.reason
             assert "d1: limits.v_max vertical 2 m/s > MPC_Z_VEL_MAX_DN 1.5 m/s" in result.reason
             assert "d2: limits.v_max horizontal 4.24 m/s > MPC_XY_VEL_MAX 2 m/s" in result.reason

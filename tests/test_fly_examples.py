@@ -1,5 +1,5 @@
 """The examples flown end to end as a user flies them, on the mock's fitted vehicle models (PX4
-and ArduCopter) with wind and gusts on: exit 0, every drone arrived, the ground truth never
+and ArduCopter) with wind and gusts on: OK, every drone arrived, the ground truth never
 closer than R, and every drone's true position within the tracking budget e of its plan at
 the instant the mission clock gave (the mock's truth against the service's clock, not the
 service's own measurement), and the service's own hold at e never called. The budget is
@@ -29,7 +29,7 @@ import yaml
 from flights import FAST, ORIGIN, config, run
 
 from gcs_bezier.mission import parse_mission
-from gcs_bezier.service import EXIT_OK, FlightService
+from gcs_bezier.service import FlightService, Outcome
 from gcs_bezier.streaming import mission_times
 from sitl_mock import MockFleet, free_port_block, min_separation
 
@@ -141,7 +141,7 @@ def test_example_flown_in_wind_on_the_fitted_model(example: str, flavor: str) ->
             rec.close()
             e = service.tracking_tolerance
             assert e == BUDGETS.get(example, BUDGET)
-            assert result.status == EXIT_OK, (result.reason, lines[-6:], fleet.timing())
+            assert result.outcome is Outcome.OK, (result.reason, lines[-6:], fleet.timing())
             assert all(s.stage == "done" for s in result.drones.values()), result.drones
             r = mission.limits.safety_distance
             assert min_separation(rec.rows, n) >= r  # ground truth, the whole flight

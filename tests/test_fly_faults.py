@@ -29,7 +29,7 @@ from flights import (
 )
 
 from gcs_bezier.mission import parse_mission
-from gcs_bezier.service import EXIT_ABORTED, EXIT_NOT_READY, EXIT_OK, FlightService, fly_mission
+from gcs_bezier.service import FlightService, Outcome, fly_mission
 from sitl_mock import MockFleet, free_port_block, min_separation
 
 
@@ -57,7 +57,7 @@ def test_loss_and_latency_on_every_link_mission_completes(latency: float) -> Non
                 mission, config(max_tracking_error=limit), say=lambda s: None
             )
             rec.close()
-            assert result.status == EXIT_OK, result.reason
+            assert result.outcome is Outcome.OK, result.reason
             final = {row.sysid: row for row in rec.rows}
             for i, d in enumerate(mission.drones):
                 row = final[i + 1]
@@ -80,7 +80,7 @@ def test_loss_and_latency_on_every_link_mission_completes(latency: float) -> Non
 def test_link_cut_mid_flight_others_hold_lost_drone_failsafe() -> None:
     """A finite outage of one drone's link mid-flight, longer than the link-loss timeout: the
     service reports it, the others hold (frozen setpoints, then the autopilot hold mode), the
-    run ends with EXIT_ABORTED (4) and no exception; the lost drone runs its own failsafe and is
+    run ends aborted and with no exception; the lost drone runs its own failsafe and is
     never forced back into OFFBOARD when its link returns."""
 
     async def main() -> None:
@@ -95,7 +95,7 @@ def test_link_cut_mid_flight_others_hold_lost_drone_failsafe() -> None:
             t_cut = fleet.now()
             fleet.faults(2).outage(t_cut, t_cut + 4.0 * SPEED)  # 4 s wall
             result = await flight
-            assert result.status == EXIT_ABORTED
+            assert result.outcome is Outcome.ABORTED
             assert "d3: link lost" in result.reason
             assert result.drones["d3"].stage == "link lost"
             assert any("d3: link lost" in line for line in lines)
@@ -132,7 +132,7 @@ def test_link_cut_under_loss_and_latency_no_crash() -> None:
             await when_following(service, flight)
             fleet.faults(0).outage(fleet.now(), fleet.now() + 60.0 * SPEED)
             result = await flight
-            assert result.status == EXIT_ABORTED
+            assert result.outcome is Outcome.ABORTED
             assert result.drones["d1"].stage == "link lost"
             assert result.drones["d2"].stage == "holding"
             assert fleet.vehicles[1].armed and fleet.vehicles[1].mode == "AUTO.LOITER"
@@ -161,7 +161,7 @@ def test_ardupilot_guided_takeoff_then_plan_from_airborne_state(on_arrival: str)
             cfg = config(speed_factor=speed, on_arrival=on_arrival)
             result = await fly_mission(mission, cfg, say=lines.append)
             rec.close()
-            assert result.status == EXIT_OK, result.reason
+            assert result.outcome is Outcome.OK, result.reason
             text = "\n".join(lines)
             assert "taking off" in text and "airborne" in text
             assert "NAV_TAKEOFF" in text  # the pre-arm plan said what it planned from
@@ -204,7 +204,7 @@ def test_ardupilot_too_close_for_vertical_takeoff_refused() -> None:
         mission = ardupilot_mission(port, n)
         async with ardupilot_fleet(n, port, speed=SPEED, spawn_override="grid:1") as fleet:
             result = await fly_mission(mission, config(), say=lambda s: None)
-            assert result.status == EXIT_NOT_READY
+            assert result.outcome is Outcome.NOT_READY
             assert "vertical NAV_TAKEOFF" in result.reason
             assert all(not v.armed for v in fleet.vehicles)
 

@@ -12,7 +12,7 @@ import pytest
 from flights import FAST, ORIGIN, SPEED, config, example_data, run
 
 from gcs_bezier.mission import parse_mission
-from gcs_bezier.service import EXIT_OK, fly_mission
+from gcs_bezier.service import Outcome, fly_mission
 from sitl_mock import MockFleet, free_port_block
 
 ERRORS = (-1.7, 0.4, 0.0)  # m, as seen on PX4 SITL boots
@@ -34,7 +34,7 @@ def test_per_boot_origin_altitudes_warned_and_levelled(level: bool) -> None:
             cfg = config(level_ground=level, max_tracking_error=3.0)
             result = await fly_mission(mission, cfg, say=lines.append)
             rec.close()
-            assert result.status == EXIT_OK, result.reason
+            assert result.outcome is Outcome.OK, result.reason
             final = {row.sysid: row for row in rec.rows}
             for i, d in enumerate(mission.drones):
                 row = final[i + 1]

@@ -14,7 +14,7 @@ from flights import FAST, ORIGIN, SPEED, config, example_data, run
 
 from gcs_bezier.mission import parse_mission
 from gcs_bezier.plan import Plan
-from gcs_bezier.service import EXIT_ABORTED, EXIT_OK, EXIT_SAFETY, FlightService, read_log
+from gcs_bezier.service import FlightService, Outcome, read_log
 from sitl_mock import MockFleet, free_port_block, min_separation
 
 
@@ -47,7 +47,7 @@ def test_a_slowed_drone_makes_the_fleet_hold_before_separation_is_lost() -> None
             rec.close()
             e = service.tracking_tolerance
             assert e == 1.0  # the tests' budget (test_fly.example_data)
-            assert result.status == EXIT_ABORTED, result.reason
+            assert result.outcome is Outcome.ABORTED, result.reason
             assert "d2: tracking error" in result.reason and f"> {e:g} m" in result.reason
             r = mission.limits.safety_distance
             assert min_separation(rec.rows, n) >= r  # ground truth, the whole flight
@@ -59,7 +59,8 @@ def test_a_slowed_drone_makes_the_fleet_hold_before_separation_is_lost() -> None
 def test_separation_below_r_is_a_safety_violation_exit_6() -> None:
     """With the tracking limit lifted (50 m, given explicitly) and d1 slowed to a crawl, d2
     flies to where d1 should have left: the service measures them closer than R on a
-    position message, the fleet holds, and the flight ends with exit 6 (not 0, not 4)."""
+    position message, the fleet holds, and the flight ends in a safety violation (not OK,
+    not aborted)."""
 
     async def main() -> None:
         n = 2
@@ -83,7 +84,7 @@ def test_separation_below_r_is_a_safety_violation_exit_6() -> None:
             result = await flight
             rec.close()
             r = mission.limits.safety_distance
-            assert result.status == EXIT_SAFETY, result.reason
+            assert result.outcome is Outcome.SAFETY, result.reason
             assert "safety violation" in result.reason and "< R = 2 m" in result.reason
             assert any("safety violation" in line for line in lines)
             # the service's measured minimum is below R, as the truth was when it held
@@ -115,7 +116,7 @@ def test_a_gust_pushing_a_drone_off_its_plan_makes_the_fleet_hold() -> None:
             asyncio.get_running_loop().call_later(1.5 / SPEED, setattr, hit, "wind", None)
             result = await flight
             rec.close()
-            assert result.status == EXIT_ABORTED, result.reason
+            assert result.outcome is Outcome.ABORTED, result.reason
             assert "d2: tracking error" in result.reason
             assert min_separation(rec.rows, n) >= mission.limits.safety_distance
 
@@ -145,7 +146,7 @@ def test_positions_read_late_make_the_fleet_hold() -> None:
             growing = asyncio.create_task(grow())
             result = await flight
             growing.cancel()
-            assert result.status == EXIT_ABORTED, result.reason
+            assert result.outcome is Outcome.ABORTED, result.reason
             assert "d2's positions are read" in result.reason and "flies blind" in result.reason
             assert "link lost" not in result.reason
 
@@ -198,10 +199,10 @@ def test_a_drone_pushed_off_its_plan_is_replanned_from_its_measured_state(
                     for d, old in ((d, before.trajectory(d)) for d in ("d1", "d2", "d3"))
                 }
                 assert jump["d2"] > 0.2 and jump["d1"] < 1e-6 and jump["d3"] < 1e-6, jump
-            if result.status == EXIT_OK:
+            if result.outcome is Outcome.OK:
                 assert switched, tried
             else:
-                assert result.status == EXIT_ABORTED, result.reason
+                assert result.outcome is Outcome.ABORTED, result.reason
                 refused = [x for x in tried if not x["ok"]]
                 assert refused and refused[-1]["why"], (result.reason, tried)
                 assert result.reason.startswith("off their plans at t = ")

@@ -24,7 +24,7 @@ from flights import (
 
 from gcs_bezier.link import flavor as flavor_mod
 from gcs_bezier.mission import parse_mission
-from gcs_bezier.service import EXIT_INTERRUPTED, FlightService
+from gcs_bezier.service import FlightService, Outcome
 from sitl_mock import MockFleet, free_port_block
 
 WATCH = 4.0  # sim s of ground truth after the service returned
@@ -49,7 +49,7 @@ async def _abort_mid_flight(fleet: MockFleet, mission: object, speed: float) -> 
     assert service.stream is not None
     while (service.stream.mission_time() or 0.0) < service.mission_start + 1.0:
         await asyncio.sleep(0.01)
-    service.request_abort("test: operator stop", EXIT_INTERRUPTED)
+    service.request_abort("test: operator stop", Outcome.INTERRUPTED)
     result = await flight
     t_end = fleet.now()
     await asyncio.sleep(WATCH / speed)
@@ -67,7 +67,7 @@ def test_hold_after_abort_is_watched_until_still_and_stays(flavor: str) -> None:
         fleet_cm, mission, speed = _fleet_and_mission(px4, n)
         async with fleet_cm as fleet:
             result, lines, after = await _abort_mid_flight(fleet, mission, speed)
-            assert result.status == EXIT_INTERRUPTED, result.reason
+            assert result.outcome is Outcome.INTERRUPTED, result.reason
             for s in result.drones.values():
                 assert s.stage == "holding", (s, lines)
             assert any("hold mode, still" in line for line in lines)

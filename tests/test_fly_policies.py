@@ -33,16 +33,10 @@ from flights import (
 )
 from pymavlink.dialects.v20 import common as mavlink
 
+from gcs_bezier import cli
 from gcs_bezier.mission import mission_to_dict, parse_mission
 from gcs_bezier.report import analyse
-from gcs_bezier.service import (
-    EXIT_ABORTED,
-    EXIT_INTERRUPTED,
-    EXIT_NOT_READY,
-    EXIT_OK,
-    FlightService,
-    fly_mission,
-)
+from gcs_bezier.service import FlightService, Outcome, fly_mission
 from sitl_mock import MockFleet, free_port_block, min_separation
 
 EARTH_RADIUS = 6371000.0  # m: the sphere of PX4's map projection, to place the mission origin
@@ -113,7 +107,7 @@ def test_link_back_resume_replans_to_the_goals_and_arrives(flavor: str) -> None:
             fleet.faults(2).outage(t_cut, t_cut + 4.0 * speed)
             result = await flight
             rec.close()
-            assert result.status == EXIT_OK, result.reason
+            assert result.outcome is Outcome.OK, result.reason
             assert any("d3: link lost" in line for line in lines)
             assert any("resuming" in line for line in lines)
             _assert_arrived(mission, rec.rows)
@@ -139,7 +133,7 @@ def test_link_back_land_lands_the_fleet() -> None:
             await when_following(service)
             fleet.faults(2).outage(fleet.now(), fleet.now() + 3.0 * SPEED)
             result = await flight
-            assert result.status == EXIT_ABORTED
+            assert result.outcome is Outcome.ABORTED
             assert "d3: link lost" in result.reason and "lands" in result.reason
             assert _landed(fleet), [(v.armed, v.position) for v in fleet.vehicles]
             assert all(s.stage == "done" for s in result.drones.values())
@@ -158,9 +152,9 @@ def test_on_abort_land_after_an_operator_stop() -> None:
             service = FlightService(mission, config(), say=lambda s: None)
             flight = asyncio.create_task(service.run())
             await when_following(service)
-            service.request_abort("SIGINT: test", EXIT_INTERRUPTED)
+            service.request_abort("SIGINT: test", Outcome.INTERRUPTED)
             result = await flight
-            assert result.status == EXIT_INTERRUPTED
+            assert result.outcome is Outcome.INTERRUPTED
             assert _landed(fleet)
 
     run(main(), timeout=60.0)
@@ -176,7 +170,7 @@ def test_tracking_error_above_the_mission_threshold_holds_the_fleet() -> None:
         mission = parse_mission({**example_data(port, n), "max_tracking_error": 0.02})
         async with MockFleet(n, speed_factor=SPEED, base_port=port, origin=ORIGIN, **FAST) as fleet:
             result = await fly_mission(mission, config(), say=lambda s: None)
-            assert result.status == EXIT_ABORTED
+            assert result.outcome is Outcome.ABORTED
             assert "tracking error" in result.reason and "> 0.02 m" in result.reason
             for v in fleet.vehicles:
                 assert v.armed and v.mode == "AUTO.LOITER"
@@ -206,7 +200,7 @@ def test_geofence_drone_outside_is_not_flown_and_takeoff_point_checked() -> None
                 for p in [d["start"]["position"]]
             ]
             result = await fly_mission(parse_mission(fenced), config(), say=lambda s: None)
-            assert result.status == EXIT_NOT_READY
+            assert result.outcome is Outcome.NOT_READY
             assert "d2: outside the geofence" in result.reason
             # takeoff to 2.5 m above ground, ceiling at 2 m
             low = {**data, "geofence": {"min": [-12, -12, -2], "max": [12, 12, 0]}}
@@ -219,7 +213,7 @@ def test_geofence_drone_outside_is_not_flown_and_takeoff_point_checked() -> None
                 for d in data["drones"]
             ]
             result = await fly_mission(parse_mission(low), config(), say=lambda s: None)
-            assert result.status == EXIT_NOT_READY
+            assert result.outcome is Outcome.NOT_READY
             assert "takeoff point" in result.reason and "takeoff_altitude" in result.reason
             assert not any(v.armed for v in fleet.vehicles)
 
@@ -238,7 +232,7 @@ def test_geofence_flight_stays_inside() -> None:
             rec = fleet.record(rate=50)
             result = await fly_mission(mission, config(), say=lambda s: None)
             rec.close()
-            assert result.status == EXIT_OK, result.reason
+            assert result.outcome is Outcome.OK, result.reason
             _assert_arrived(mission, rec.rows)
             pos = np.array([(r.north, r.east, r.down) for r in rec.rows])
             lo, hi = np.array(fence["min"]), np.array(fence["max"])
@@ -277,7 +271,7 @@ def test_geofence_floor_above_the_ground(flavor: str) -> None:
             rec = fleet.record(rate=50)
             result = await fly_mission(mission, config(speed_factor=speed), say=lambda s: None)
             rec.close()
-            assert result.status == EXIT_OK, result.reason
+            assert result.outcome is Outcome.OK, result.reason
             _assert_arrived(mission, rec.rows)
             for sysid in range(1, n + 1):
                 rows = [r for r in rec.rows if r.sysid == sysid]
@@ -310,7 +304,7 @@ def test_drone_leaving_offboard_by_itself_holds_the_others() -> None:
             )
             fleet.vehicles[1].handle(cmd, fleet.now())
             result = await flight
-            assert result.status == EXIT_ABORTED
+            assert result.outcome is Outcome.ABORTED
             assert "d2 left offboard" in result.reason and "not forced back" in result.reason
             assert any("left offboard" in line for line in lines)
             assert fleet.vehicles[1].mode == "AUTO.LOITER"
@@ -339,12 +333,12 @@ def test_fleet_already_airborne_is_flown_from_where_it_hovers() -> None:
         speed = ARDUPILOT_SPEED
         async with MockFleet(n, speed_factor=speed, base_port=port, origin=ORIGIN, **FAST) as fleet:
             first = await fly_mission(there, config(speed), say=lambda s: None)
-            assert first.status == EXIT_OK, first.reason
+            assert first.outcome is Outcome.OK, first.reason
             lines: list[str] = []
             rec = fleet.record(rate=50)
             second = await fly_mission(back, config(speed), say=lines.append)
             rec.close()
-            assert second.status == EXIT_OK, second.reason
+            assert second.outcome is Outcome.OK, second.reason
             assert any("airborne" in line for line in lines)
             assert not any("planning the climb" in line for line in lines)
             _assert_arrived(back, rec.rows)
@@ -374,7 +368,7 @@ def test_drones_spawned_at_different_geodetic_places() -> None:
             rec = fleet.record(rate=50)
             result = await fly_mission(mission, config(), say=lambda s: None)
             rec.close()
-            assert result.status == EXIT_OK, result.reason
+            assert result.outcome is Outcome.OK, result.reason
             # 40 m by the small-angle shift vs the projection: well under a millimetre
             _assert_arrived(mission, rec.rows, offset=(dn, de))
             for d in mission.drones:
@@ -385,7 +379,7 @@ def test_drones_spawned_at_different_geodetic_places() -> None:
 
 @pytest.mark.parametrize("hits", [1, 2])
 def test_ctrl_c_holds_and_a_second_one_exits_at_once(hits: int) -> None:
-    """SIGINT to this process while flying: one holds the fleet (exit 130); a second one right
+    """SIGINT to this process while flying: one holds the fleet (interrupted); a second one right
     after cancels the run at once (the vehicles are left to their own failsafe)."""
 
     async def main() -> None:
@@ -411,7 +405,7 @@ def test_ctrl_c_holds_and_a_second_one_exits_at_once(hits: int) -> None:
             os.kill(os.getpid(), signal.SIGINT)
             if hits == 1:
                 result = await flight
-                assert result.status == EXIT_INTERRUPTED
+                assert result.outcome is Outcome.INTERRUPTED
                 for v in fleet.vehicles:
                     assert v.armed and v.mode == "AUTO.LOITER"
             else:
@@ -428,7 +422,7 @@ def test_ctrl_c_holds_and_a_second_one_exits_at_once(hits: int) -> None:
 def test_ctrl_c_while_arming_disarms_everything_and_exits_130(flavor: str) -> None:
     """SIGINT the moment the first vehicle has armed, before the service has confirmed the
     others: no confirmation is waited for, every vehicle is disarmed on the ground (even one
-    whose arm had not been reported yet), exit 130; nothing ever leaves the ground."""
+    whose arm had not been reported yet), interrupted; nothing ever leaves the ground."""
 
     px4 = flavor == "px4"
 
@@ -451,7 +445,7 @@ def test_ctrl_c_while_arming_disarms_everything_and_exits_130(flavor: str) -> No
                 await asyncio.sleep(0.002)
             os.kill(os.getpid(), signal.SIGINT)
             result = await flight
-            assert result.status == EXIT_INTERRUPTED, result.reason
+            assert result.outcome is Outcome.INTERRUPTED, result.reason
             await fleet.sleep(1.0)  # whatever was still on its way has arrived
             assert not any(v.armed for v in fleet.vehicles)
             rec.close()
@@ -486,15 +480,15 @@ def test_signing_flies_only_with_the_same_key_on_both_sides(
         ) as fleet:
             result = await fly_mission(mission, cfg, say=lambda s: None)
             if flies:
-                assert result.status == EXIT_OK, result.reason
+                assert result.outcome is Outcome.OK, result.reason
                 for i in range(n):
                     st = fleet.stats(i)
                     assert st.get("unsigned_dropped", 0) == 0 and st.get("bad_signature", 0) == 0
             else:
-                assert result.status != EXIT_OK
+                assert result.outcome is not Outcome.OK
                 assert not any(v.armed for v in fleet.vehicles)
                 if ground_key and vehicle_key is None:
-                    assert result.status == EXIT_NOT_READY  # nothing it sends is accepted
+                    assert result.outcome is Outcome.NOT_READY  # nothing it sends is accepted
                 if ground_key is None:
                     assert sum(fleet.stats(i).get("unsigned_dropped", 0) for i in range(n)) > 0
 
@@ -511,7 +505,7 @@ def test_cli_port_in_use_and_bad_signing_key_file(tmp_path: Path, capsys: Any) -
     path = write_mission(tmp_path, data)
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as holder:
         holder.bind(("127.0.0.1", port))
-        assert fly_cli([str(path), "--connect-timeout", "1"]) == EXIT_NOT_READY
+        assert fly_cli([str(path), "--connect-timeout", "1"]) == cli.EXIT_NOT_READY
     err = capsys.readouterr().err
     assert "d1" in err and "in use" in err and "Traceback" not in err
 
@@ -538,7 +532,7 @@ def test_preflight_warns_when_the_setpoint_loss_failsafe_is_faster_than_detectio
             lines: list[str] = []
             service = FlightService(mission, config(dry_run=True), say=lines.append)
             result = await service.run()
-            assert result.status == EXIT_OK, result.reason
+            assert result.outcome is Outcome.OK, result.reason
             assert service.loss_detection_time() == pytest.approx((0.3 + 0.05) * SPEED)
             warned = [line for line in lines if "warning:" in line]
             assert len(warned) == 1 and "d1: COM_OF_LOSS_T = 1 s" in warned[0], warned
@@ -577,7 +571,7 @@ def test_a_stalled_ground_loop_is_not_a_lost_link(tmp_path: Path) -> None:
             result = await flight
             rec.close()
             assert fleet.worst_lag >= 0.38 and fleet.resyncs == 0  # the stalls happened
-            assert result.status == EXIT_OK, result.reason
+            assert result.outcome is Outcome.OK, result.reason
             assert not any("link lost" in line for line in lines)
             assert service.stream is not None and service.stream.slipped > 0.6  # clock stood
             # 2 sim s on stale setpoints is a flight no plan covers (1.86 m for R = 2 m seen;
@@ -616,5 +610,5 @@ def test_ctrl_c_while_connecting_exits_130_at_once(tmp_path: Path) -> None:
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert proc.returncode == EXIT_INTERRUPTED, out
+    assert proc.returncode == cli.EXIT_INTERRUPTED, out
     assert "Traceback" not in out

@@ -18,7 +18,7 @@ from gcs_bezier.checker import check_plan
 from gcs_bezier.mission import parse_mission
 from gcs_bezier.planner.fleet import plan_mission
 from gcs_bezier.planner.replan import world_at
-from gcs_bezier.service import EXIT_ABORTED, EXIT_OK, FlightConfig, FlightService, read_log
+from gcs_bezier.service import FlightConfig, FlightService, Outcome, read_log
 from sitl_mock import MockFleet, free_port_block, min_separation
 
 RADIUS = 0.6  # m
@@ -71,7 +71,7 @@ def test_an_obstacle_that_appears_is_replanned_for_in_flight(tmp_path: Path) -> 
             service = FlightService(mission, cfg, say=lines.append)
             result = await service.run()
             rec.close()
-            assert result.status == EXIT_OK, (result.reason, lines[-5:])
+            assert result.outcome is Outcome.OK, (result.reason, lines[-5:])
             assert any("replanned: balloon" in line for line in lines), lines
             assert any("far appeared" in line and "stays certified" in line for line in lines)
             # the ground truth, the whole flight: out of the sphere, R apart, at the goals
@@ -103,8 +103,8 @@ def test_an_obstacle_that_appears_is_replanned_for_in_flight(tmp_path: Path) -> 
 def test_no_certified_replan_holds_the_fleet(tmp_path: Path, flavor: str) -> None:
     """The sphere appears over d1's goal: no replan can be certified any more, so the fleet
     brakes on a certified braking plan (logged, said), stops short of the sphere, R apart, and
-    then holds there (exit 4: an abort, not an arrival; the reason says so); on both fitted
-    vehicle models, each held in its own hold mode."""
+    then holds there (aborted, not arrived; the reason says so); on both fitted vehicle
+    models, each held in its own hold mode."""
     from flights import ardupilot_fleet
 
     async def main() -> None:
@@ -133,7 +133,7 @@ def test_no_certified_replan_holds_the_fleet(tmp_path: Path, flavor: str) -> Non
             cfg = config(log_dir=tmp_path, speed_factor=REPLAN_SPEED)
             result = await FlightService(mission, cfg, say=lines.append).run()
             rec.close()
-            assert result.status == EXIT_ABORTED, result.reason
+            assert result.outcome is Outcome.ABORTED, result.reason
             assert "balloon appeared" in result.reason and "no certified replan" in result.reason
             assert "braked (certified): every drone at rest" in result.reason, result.reason
             assert any("braking, certified" in line and "stopping by" in line for line in lines)
@@ -194,7 +194,7 @@ def test_an_obstacle_from_the_live_feed_is_replanned_for(
                 s.sendto(json.dumps(update).encode(), ("127.0.0.1", feed))
             result = await flight
             rec.close()
-            assert result.status == EXIT_OK, (result.reason, lines[-5:])
+            assert result.outcome is Outcome.OK, (result.reason, lines[-5:])
             assert any("obstacle feed: refused: not JSON" in line for line in lines), lines
             assert any("replanned: balloon" in line for line in lines), lines
             for row in rec.rows:

@@ -3,7 +3,7 @@ an ADS-B intruder that every mock vehicle reports (ADSB_VEHICLE, 2 Hz) from miss
 0.5 s on, and the same track sent once over the live obstacle feed (UDP JSON), crossing the
 fleet's paths. The plan made before does not clear the track (exact checker); in flight it is
 replanned for, and the mock's ground truth keeps every drone outside the radius around the
-TRUE track and R apart; the fleet arrives (exit 0)."""
+TRUE track and R apart; the fleet arrives (OK)."""
 
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ from flights import FAST, ORIGIN, config, run
 from gcs_bezier.checker import check_plan
 from gcs_bezier.mission import parse_mission
 from gcs_bezier.planner.fleet import plan_mission
-from gcs_bezier.service import EXIT_OK, FlightService, read_log
+from gcs_bezier.service import FlightService, Outcome, read_log
 from gcs_bezier.streaming import mission_times
 from sitl_mock import MockFleet, free_port_block, min_separation
 
@@ -93,7 +93,7 @@ def _fly_swap10(
 ) -> None:
     """The ten-drone swap flown with ``inject`` putting the moving obstacle in at APPEAR (with
     ``feed``: the live feed on, traffic off); the ground truth checked against its true track
-    from then on: outside its radius, R apart, every drone at its goal, exit 0, and at least
+    from then on: outside its radius, R apart, every drone at its goal, OK, and at least
     one replan for it, planned in the worker process."""
 
     async def main() -> None:
@@ -129,7 +129,7 @@ def _fly_swap10(
                 for x in read_log(tmp_path / "flight.jsonl")
                 if x["kind"] in ("replan", "braking")
             ]
-            assert result.status == EXIT_OK, (result.reason, replans)
+            assert result.outcome is Outcome.OK, (result.reason, replans)
             assert service.replanner.replans >= 1, (lines, replans)
             assert all(x["planner"] == "process" for x in replans if x["ok"]), replans
             # the ground truth, from the obstacle's appearance on: outside its radius around

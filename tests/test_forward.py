@@ -20,7 +20,7 @@ from pymavlink.dialects.v20 import common as M
 from gcs_bezier.link import DroneLink, Flavor, GroundForward, MavConnection
 from gcs_bezier.link.drone import decode_param_value
 from gcs_bezier.mission import parse_mission
-from gcs_bezier.service import EXIT_ABORTED, FlightConfig, FlightService
+from gcs_bezier.service import FlightConfig, FlightService, Outcome
 from sitl_mock import MockFleet, free_port_block
 
 SPEED = 5.0
@@ -143,7 +143,7 @@ def test_station_alongside_sees_every_vehicle_reads_a_param_and_takes_one_over()
             assert ack.get_srcSystem() == 2 and ack.command == M.MAV_CMD_DO_SET_MODE
             assert ack.result == M.MAV_RESULT_ACCEPTED
             result = await flight
-            assert result.status == EXIT_ABORTED
+            assert result.outcome is Outcome.ABORTED
             assert "d2 taken over by the operator" in result.reason, result.reason
             # the others got their frozen setpoints until their hold mode; d2 not one more
             # (taken over before its command was relayed: one on the way at most)
@@ -180,7 +180,7 @@ def test_a_mode_change_the_service_did_not_command_is_a_takeover() -> None:
                 await asyncio.sleep(0.002)
             seen = [setpoints_heard(fleet, i) for i in range(n)]
             result = await flight
-            assert result.status == EXIT_ABORTED and "d3 left offboard" in result.reason
+            assert result.outcome is Outcome.ABORTED and "d3 left offboard" in result.reason
             assert all(setpoints_heard(fleet, i) >= seen[i] + 3 for i in (0, 1))
             assert setpoints_heard(fleet, 2) <= seen[2] + 1
             assert result.drones["d3"].stage == "operator"

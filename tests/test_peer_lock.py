@@ -15,7 +15,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from gcs_bezier.link import DroneLink
 from gcs_bezier.link.peer import PeerLock
 from gcs_bezier.mission import parse_mission
-from gcs_bezier.service import EXIT_ABORTED, fly_mission
+from gcs_bezier.service import Outcome, fly_mission
 from sitl_mock import MockFleet, free_port_block, min_separation
 
 A, B = ("127.0.0.1", 14540), ("127.0.0.1", 40000)
@@ -146,7 +146,7 @@ def test_duplicate_system_id_in_flight_holds_the_fleet() -> None:
                 result = await fly_mission(mission, config(), say=lines.append)
                 task.cancel()
                 rec.close()
-                assert result.status == EXIT_ABORTED, result.reason
+                assert result.outcome is Outcome.ABORTED, result.reason
                 assert "duplicate system id" in result.reason, result.reason
                 assert f"127.0.0.1:{evil.getsockname()[1]}" in result.reason
                 assert _received_setpoints(evil) == 0
@@ -161,9 +161,8 @@ def test_duplicate_system_id_in_flight_holds_the_fleet() -> None:
 def test_a_second_fleet_with_the_same_ids_on_the_same_ports_is_refused_before_arming() -> None:
     """Two mock fleets (two SITL runs) both sending to our ports with system ids 1 and 2: the
     ground cannot tell which is the mission's. Heard before arming (as nearly always), preflight
-    fails naming both addresses (exit 3) and neither fleet is armed; heard only after (a busy
-    machine delays the second fleet's first frames), the fleet holds in the air (exit 4)."""
-    from gcs_bezier.service import EXIT_NOT_READY
+    fails naming both addresses (not ready) and neither fleet is armed; heard only after (a busy
+    machine delays the second fleet's first frames), the fleet holds in the air (aborted)."""
 
     async def main() -> None:
         n = 2
@@ -174,14 +173,14 @@ def test_a_second_fleet_with_the_same_ids_on_the_same_ports_is_refused_before_ar
         async with ours, theirs:
             result = await fly_mission(mission, config(), say=lambda s: None)
             assert "duplicate system id" in result.reason, result.reason
-            if result.status == EXIT_NOT_READY:
+            if result.outcome is Outcome.NOT_READY:
                 # each drone whose second address was heard by then is named: on a busy
                 # machine the second fleet's drone 2 may not have spoken yet
                 named = {i for i in (1, 2) if f"duplicate system id {i}:" in result.reason}
                 assert named, result.reason
                 assert not any(v.armed for v in [*ours.vehicles, *theirs.vehicles])
             else:
-                assert result.status == EXIT_ABORTED, result.reason
+                assert result.outcome is Outcome.ABORTED, result.reason
                 armed = [v for v in [*ours.vehicles, *theirs.vehicles] if v.armed]
                 assert armed and all(v.mode == "AUTO.LOITER" for v in armed)  # held
 

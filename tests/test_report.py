@@ -14,7 +14,7 @@ from flights import FAST, ORIGIN, SPEED, config, example_data, run
 from gcs_bezier import cli
 from gcs_bezier.mission import parse_mission
 from gcs_bezier.plan import Plan
-from gcs_bezier.service import EXIT_OK, fly_mission, read_log
+from gcs_bezier.service import Outcome, fly_mission, read_log
 from sitl_mock import MockFleet, free_port_block
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -30,7 +30,7 @@ def flight_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
         mission = parse_mission(example_data(port, 2))
         async with MockFleet(2, speed_factor=SPEED, base_port=port, origin=ORIGIN, **FAST):
             result = await fly_mission(mission, config(log_dir=log_dir), say=lambda s: None)
-            assert result.status == EXIT_OK, result.reason
+            assert result.outcome is Outcome.OK, result.reason
 
     run(main())
     return log_dir
@@ -173,7 +173,7 @@ def test_report_of_a_flight_aborted_before_its_mission_clock(tmp_path: Path) -> 
     report draws the flight up to then, says the clock never started, and measures no
     tracking (there was no plan time to be on)."""
     from gcs_bezier.report import make_report
-    from gcs_bezier.service import EXIT_ABORTED, FlightService
+    from gcs_bezier.service import FlightService
 
     async def main() -> None:
         import asyncio
@@ -188,10 +188,13 @@ def test_report_of_a_flight_aborted_before_its_mission_clock(tmp_path: Path) -> 
                 await asyncio.sleep(0.01)
             service.request_abort("test: stop before the clock")
             result = await flight
-            assert result.status == EXIT_ABORTED
+            assert result.outcome is Outcome.ABORTED
 
     run(main())
+    summary = [x for x in read_log(tmp_path / "flight.jsonl") if x["kind"] == "summary"]
+    assert [x["outcome"] for x in summary] == ["ABORTED"]
     rep, lines = make_report(tmp_path)
+    assert any(re.fullmatch(r"flight result +FAILED: aborted", line) for line in lines), lines
     assert not rep.clock_started
     assert any("never started" in line for line in lines)
     assert rep.max_tracking_error is None
@@ -219,3 +222,27 @@ def test_separation_goes_on_between_the_drones_still_measured() -> None:
     assert np.allclose(sep[before], 1.0)  # a-lost closest while lost is measured
     assert np.allclose(sep[grid > 4.0], 3.0)  # then a-b, to the end
     assert {int(pa[-1]), int(pb[-1])} == {0, 1}
+
+
+def test_a_log_written_before_outcomes_reads_each_exit_status_as_its_outcome() -> None:
+    """Logs written before outcomes end ``result: FAILED (exit 4)``: each status is read as the
+    outcome ``fly`` exits with it today; today's lines, and statuses ``fly`` never had, as
+    they are."""
+    from gcs_bezier.report import result_line
+
+    for outcome in Outcome:
+        status = cli.flight_status(outcome)
+        verdict = "OK" if outcome is Outcome.OK else "FAILED"
+        assert result_line(f"result: {verdict} (exit {status})") == outcome.result_line
+    assert result_line("result: FAILED (exit 5)") == "result: FAILED: not arrived"
+    for line in ("result: FAILED: safety violation", "result: FAILED (exit 99)", "reason: x"):
+        assert result_line(line) == line
+
+
+def test_report_of_a_log_written_before_outcomes(tmp_path: Path) -> None:
+    """The result an old log's summary gives, in the report: its outcome, not its status."""
+    from gcs_bezier.report import flight_facts
+
+    rows = [{"t": 1.0, "kind": "summary", "lines": ["result: FAILED (exit 6)", "reason: R"]}]
+    *_, lines = flight_facts(tmp_path, rows, None)
+    assert lines == ["result: FAILED: safety violation", "reason: R"]

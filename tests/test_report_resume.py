@@ -18,7 +18,7 @@ from gcs_bezier.mission import parse_mission
 from gcs_bezier.plan import BezierSegment, Plan, Trajectory
 from gcs_bezier.report import make_report
 from gcs_bezier.report_legs import leg_at
-from gcs_bezier.service import EXIT_OK, FlightService
+from gcs_bezier.service import FlightService, Outcome
 from sitl_mock import MockFleet, free_port_block, min_separation
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -121,6 +121,7 @@ def test_synthetic_two_legs_every_leg_on_its_own_clock(tmp_path: Path) -> None:
     assert re.search(r"leg 1\s+10\.00 s of plan; clock started at log t = 1\.00 s", summary)
     assert "d1: max tracking error leg 1 0.300 m" in summary and "leg 2 0.1" in summary
     assert "log t = " in summary and ", leg 1;" in summary
+    assert re.search(r"^flight result +OK$", summary, re.M)  # the log's "OK (exit 0)", read
     assert lines[-1].startswith("report: ")
     png = (tmp_path / "report.png").read_bytes()
     assert png[:8] == PNG_SIGNATURE and len(png) > 10_000
@@ -151,7 +152,7 @@ def test_resumed_flight_report_covers_both_legs(tmp_path: Path) -> None:
             fleet.faults(2).outage(t_cut, t_cut + 4.0 * SPEED)
             result = await flight
             rec.close()
-            assert result.status == EXIT_OK, result.reason
+            assert result.outcome is Outcome.OK, result.reason
             assert any("resuming" in line for line in lines)
             return list(rec.rows)
 

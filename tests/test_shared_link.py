@@ -12,7 +12,7 @@ from flights import FAST, ORIGIN, SPEED, config, example_data, run
 
 from gcs_bezier.link import LinkHub, parse_url
 from gcs_bezier.mission import MissionError, parse_mission
-from gcs_bezier.service import EXIT_OK, FlightService
+from gcs_bezier.service import FlightService, Outcome
 from sitl_mock import MockFleet, free_port_block, min_separation
 
 
@@ -56,7 +56,7 @@ def test_fleet_on_one_link_flies_to_its_goals(flavor: str, scheme: str) -> None:
             service.ctx.say = lambda s: shared.append(LinkHub.shared(parse_url(url)))
             result = await service.run()
             rec.close()
-            assert result.status == EXIT_OK, result.reason
+            assert result.outcome is Outcome.OK, result.reason
             assert max(shared) == n  # one transport held by all three drones
             assert LinkHub.shared(parse_url(url)) == 0  # closed with the last
             final = {row.sysid: row for row in rec.rows}

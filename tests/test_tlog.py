@@ -16,7 +16,7 @@ from pymavlink.dialects.v20 import common as M
 
 from gcs_bezier.link import TLOG_NAME, TlogWriter
 from gcs_bezier.mission import parse_mission
-from gcs_bezier.service import EXIT_INTERRUPTED, FlightConfig, FlightService
+from gcs_bezier.service import FlightConfig, FlightService, Outcome
 from sitl_mock import MockFleet, free_port_block
 
 SPEED = 5.0
@@ -79,9 +79,9 @@ def test_a_flight_log_holds_every_link_in_a_tlog_pymavlink_reads(tmp_path: Path)
             while service.stream is None or (service.stream.mission_time() or -1.0) < 0.5:
                 assert not flight.done(), flight.result()
                 await asyncio.sleep(0.01)
-            service.request_abort("test: enough", EXIT_INTERRUPTED)
+            service.request_abort("test: enough", Outcome.INTERRUPTED)
             result = await flight
-            assert result.status == EXIT_INTERRUPTED, result.reason
+            assert result.outcome is Outcome.INTERRUPTED, result.reason
         return t0
 
     t0 = run(main())

@@ -23,16 +23,7 @@ import yaml
 from gcs_bezier import cli
 from gcs_bezier.mission import Mission, parse_mission
 from gcs_bezier.plan import Plan
-from gcs_bezier.service import (
-    EXIT_INTERRUPTED,
-    EXIT_NOT_READY,
-    EXIT_OK,
-    EXIT_USAGE,
-    FlightConfig,
-    FlightService,
-    Stage,
-    fly_mission,
-)
+from gcs_bezier.service import FlightConfig, FlightService, Outcome, Stage, fly_mission
 from gcs_bezier.service.status import DroneRow, FleetStatus
 from gcs_bezier.web import CONTROL_HEADER, LiveView, finite, is_loopback, parse_address, serving
 from gcs_bezier.web.view import PATH_SAMPLES
@@ -142,11 +133,11 @@ def test_cli_refuses_a_bad_address_and_control_without_http(
 ) -> None:
     mission = tmp_path / "mission.yaml"
     mission.write_text(yaml.safe_dump(example_data(free_port_block(1), 1)))
-    assert cli.main(["fly", str(mission), "--http", "gcs.example:8080"]) == EXIT_USAGE
+    assert cli.main(["fly", str(mission), "--http", "gcs.example:8080"]) == cli.EXIT_USAGE
     assert "give an IP address" in capsys.readouterr().err
-    assert cli.main(["fly", str(mission), "--http-control"]) == EXIT_USAGE
+    assert cli.main(["fly", str(mission), "--http-control"]) == cli.EXIT_USAGE
     assert "--http-control needs --http" in capsys.readouterr().err
-    assert cli.main(["demo", "--http-control"]) == EXIT_USAGE
+    assert cli.main(["demo", "--http-control"]) == cli.EXIT_USAGE
 
 
 def test_the_page_fetches_nothing_from_elsewhere() -> None:
@@ -302,7 +293,7 @@ def test_an_address_in_use_is_exit_3_before_anything_connects() -> None:
             result = await fly_mission(mission, config(http=f"127.0.0.1:{port}"), say=print)
         finally:
             taken.close()
-        assert result.status == EXIT_NOT_READY and f"127.0.0.1:{port}" in result.reason
+        assert result.outcome is Outcome.NOT_READY and f"127.0.0.1:{port}" in result.reason
 
     run(main(), 20.0)
 
@@ -361,7 +352,7 @@ def test_status_and_events_follow_the_flight_and_control_is_off() -> None:
             result = await flight
             rec.close()
         assert refused == [403, 403]
-        assert result.status == EXIT_OK, result.reason  # refused: the flight went on, arrived
+        assert result.outcome is Outcome.OK, result.reason  # refused: the flight went on, arrived
         assert not any("browser" in line for line in lines)
         assert [d["id"] for d in status["drones"]] == [d.id for d in mission.drones]
         for i, d in enumerate(status["drones"]):
@@ -408,7 +399,7 @@ def test_hold_all_from_the_page_holds_the_fleet() -> None:
     async def main() -> None:
         result, lines, fleet, after = await _stop_from_the_page("hold")
         try:
-            assert result.status == EXIT_INTERRUPTED, result.reason
+            assert result.outcome is Outcome.INTERRUPTED, result.reason
             assert "browser: the operator holds the fleet" in result.reason
             assert all(s.stage == "holding" for s in result.drones.values()), lines
             assert any("ABORT: browser" in line for line in lines)
@@ -429,7 +420,7 @@ def test_land_all_from_the_page_lands_the_fleet() -> None:
     async def main() -> None:
         result, lines, fleet, _ = await _stop_from_the_page("land")
         try:
-            assert result.status == EXIT_INTERRUPTED, result.reason
+            assert result.outcome is Outcome.INTERRUPTED, result.reason
             assert all(s.stage == "done" for s in result.drones.values()), lines
             for v, tr in zip(fleet.vehicles, fleet.truth(), strict=True):
                 assert not v.armed

@@ -1,13 +1,16 @@
 """Settings, outcomes and stages of a flight: :class:`FlightConfig` (the mission file gives
-the flight policy, the command line may override it), :class:`FlightResult` and the exit
-statuses, and :class:`Stage`, the per-drone state machine the log shows."""
+the flight policy, the command line may override it), :class:`Outcome` (how a flight ends)
+and :class:`FlightResult`, and :class:`Stage`, the per-drone state machine the log shows.
+
+The service speaks in outcomes, never in exit statuses: the command line alone maps an
+outcome to one (:data:`gcs_bezier.cli.OUTCOME_STATUSES`)."""
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from enum import StrEnum
+from enum import Enum, StrEnum
 from pathlib import Path
 from typing import Literal
 
@@ -16,28 +19,46 @@ from ..mission import Mission
 from ..plan import Plan
 
 __all__ = [
-    "EXIT_ABORTED",
-    "EXIT_INTERRUPTED",
-    "EXIT_NOT_READY",
-    "EXIT_NOT_ARRIVED",
-    "EXIT_SAFETY",
-    "EXIT_NO_PLAN",
-    "EXIT_OK",
-    "EXIT_USAGE",
     "DroneSummary",
     "FlightConfig",
     "FlightError",
     "FlightResult",
+    "Outcome",
     "Say",
     "Stage",
 ]
 
-EXIT_OK, EXIT_NO_PLAN, EXIT_USAGE, EXIT_NOT_READY, EXIT_ABORTED = 0, 1, 2, 3, 4
-EXIT_NOT_ARRIVED = 5  # the flight ended, but a drone settled farther than arrival_tolerance
-EXIT_SAFETY = 6  # two drones were measured closer than R: a safety violation (the fleet held)
-EXIT_INTERRUPTED = 130
-
 Say = Callable[[str], None]
+
+
+class Outcome(Enum):
+    """How a flight ends (:attr:`FlightResult.outcome`); its value is the words the summary
+    says it in. Only :attr:`OK` is a success."""
+
+    #: every drone arrived within arrival_tolerance (a dry run: its plan certified)
+    OK = "ok"
+    #: no certified plan for the fleet: nothing armed (planning again once airborne: the
+    #: fleet holds)
+    NO_PLAN = "no plan"
+    #: the mission cannot be flown as written (no origin, 2-D, a bad or missing link URL, an
+    #: unsupported policy): nothing connected
+    UNUSABLE_MISSION = "unusable mission"
+    #: a drone not ready or failing preflight, or a resource taken (a port): nothing armed
+    NOT_READY = "not ready"
+    #: stopped in flight (a lost link, a drone off its plan, a failed step): the fleet held,
+    #: then hold, land or RTL as on_abort says
+    ABORTED = "aborted"
+    #: flown to the end, but a drone settled farther than arrival_tolerance from its goal
+    NOT_ARRIVED = "not arrived"
+    #: two drones were measured closer than R: a safety violation (the fleet held)
+    SAFETY = "safety violation"
+    #: the operator stopped it (Ctrl-C, SIGTERM, the browser view): the fleet held first
+    INTERRUPTED = "interrupted"
+
+    @property
+    def result_line(self) -> str:
+        """The summary's first line: ``result: OK``, else ``result: FAILED: `` and the words."""
+        return "result: OK" if self is Outcome.OK else f"result: FAILED: {self.value}"
 
 
 class Stage(StrEnum):
@@ -67,12 +88,12 @@ class Stage(StrEnum):
 
 
 class FlightError(GcsBezierError):
-    """The flight cannot go on; ``status`` is the result status it ends with
-    (:attr:`FlightResult.status`), the message one clear line."""
+    """The flight cannot go on; ``outcome`` is how it ends (:attr:`FlightResult.outcome`),
+    the message one clear line."""
 
-    def __init__(self, status: int, message: str) -> None:
+    def __init__(self, outcome: Outcome, message: str) -> None:
         super().__init__(message)
-        self.status = status
+        self.outcome = outcome
 
 
 @dataclass
@@ -208,7 +229,7 @@ class DroneSummary:
 class FlightResult:
     """What :meth:`FlightService.run` returns."""
 
-    status: int
+    outcome: Outcome
     reason: str = ""
     drones: dict[str, DroneSummary] = field(default_factory=dict)
     min_separation: float | None = None  # m, from telemetry (fleet frame)
@@ -219,11 +240,16 @@ class FlightResult:
 
     @property
     def ok(self) -> bool:
-        return self.status == EXIT_OK
+        """Whether the flight succeeded: every drone arrived (a dry run: a certified plan)."""
+        return self.outcome is Outcome.OK
 
     def lines(self, safety_distance: float | None = None) -> list[str]:
-        """Plain summary lines."""
-        out = [f"result: {'OK' if self.ok else 'FAILED'} (exit {self.status})"]
+        """Plain summary lines: :attr:`Outcome.result_line`, then :meth:`details`."""
+        return [self.outcome.result_line, *self.details(safety_distance)]
+
+    def details(self, safety_distance: float | None = None) -> list[str]:
+        """The summary lines after the first: the reason, each drone, the min separation."""
+        out = []
         if self.reason:
             out.append(f"reason: {self.reason}")
         for s in self.drones.values():

@@ -1,6 +1,6 @@
 """What every step of one flight shares: the mission and settings, the drones, the plan and
 its stream, the tracking budget, the measured separation, and the abort (one event, one
-reason, one exit status)."""
+reason, one outcome)."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ from ..mission import Mission
 from ..plan import Plan
 from ..streaming import SetpointStream
 from .agent import DroneAgent
-from .config import EXIT_ABORTED, FlightConfig, Say
+from .config import FlightConfig, Outcome, Say
 from .log import FlightLog
 
 __all__ = ["FlightContext"]
@@ -50,7 +50,7 @@ class FlightContext:
         self.monitoring = False  # the mission clock runs: separation and tracking enforced
         self.abort = asyncio.Event()
         self.abort_reason = ""
-        self.abort_status = EXIT_ABORTED
+        self.abort_outcome = Outcome.ABORTED
         self.note = ""  # the latest event line
         #: a drone measured off its plan beyond the drift threshold (``replan_drift`` of e):
         #: ``on_drift(drone, plan time, position, velocity)``, the replanner's (None: not)
@@ -88,12 +88,12 @@ class FlightContext:
     def aborted(self) -> bool:
         return self.abort.is_set()
 
-    def request_abort(self, reason: str, status: int = EXIT_ABORTED) -> None:
+    def request_abort(self, reason: str, outcome: Outcome = Outcome.ABORTED) -> None:
         """Stop the flight: the fleet holds (frozen setpoints, then hold mode), the sequence
-        returns with ``status``. The first reason wins."""
+        ends with ``outcome``. The first reason wins."""
         if self.abort.is_set():
             return
-        self.abort_reason, self.abort_status = reason, status
+        self.abort_reason, self.abort_outcome = reason, outcome
         if self.stream is not None:
             self.stream.freeze_all()
         self.say(f"ABORT: {reason}; the fleet holds")
@@ -102,7 +102,7 @@ class FlightContext:
     def clear_abort(self) -> None:
         """A new start after the policies dealt with the abort (resume)."""
         self.abort = asyncio.Event()
-        self.abort_reason, self.abort_status = "", EXIT_ABORTED
+        self.abort_reason, self.abort_outcome = "", Outcome.ABORTED
 
     async def sleep_sim(self, sim_seconds: float) -> bool:
         """Sleep ``sim_seconds``; True if an abort came first."""

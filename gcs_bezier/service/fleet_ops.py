@@ -14,7 +14,7 @@ import numpy as np
 
 from ..link import ActionResult, Flavor, LinkError
 from .agent import DroneAgent
-from .config import EXIT_ABORTED, FlightError, Stage
+from .config import FlightError, Outcome, Stage
 from .context import FlightContext
 from .tasks import stop_task
 
@@ -82,10 +82,10 @@ async def confirm_all(
 
 
 def _failed(ctx: FlightContext, what: str, errors: list[str]) -> FlightError:
-    """The error of a fleet step: the abort's status when an abort stopped it (130 for the
-    operator's Ctrl-C), else 4."""
-    status = ctx.abort_status if ctx.aborted else EXIT_ABORTED
-    return FlightError(status, f"{what} failed: " + "; ".join(errors))
+    """The error of a fleet step: the abort's outcome when an abort stopped it (interrupted
+    for the operator's Ctrl-C), else aborted."""
+    outcome = ctx.abort_outcome if ctx.aborted else Outcome.ABORTED
+    return FlightError(outcome, f"{what} failed: " + "; ".join(errors))
 
 
 # ------------------------------------------------------------------------------- takeoff
@@ -158,7 +158,7 @@ async def stream_start_hold(ctx: FlightContext) -> None:
     for a in ctx.agents:
         a.set_stage(Stage.STREAMING)
     if await ctx.sleep_sim(ctx.config.start_hold * 1.2):
-        raise FlightError(ctx.abort_status, ctx.abort_reason)
+        raise FlightError(ctx.abort_outcome, ctx.abort_reason)
 
 
 async def arm_sequence(ctx: FlightContext) -> None:

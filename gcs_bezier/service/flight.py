@@ -48,16 +48,11 @@ from ..streaming import MAX_RATE_HZ, SetpointStream
 from . import fleet_ops, preflight
 from .agent import DroneAgent
 from .config import (
-    EXIT_ABORTED,
-    EXIT_INTERRUPTED,
-    EXIT_NOT_ARRIVED,
-    EXIT_NOT_READY,
-    EXIT_OK,
-    EXIT_SAFETY,
     DroneSummary,
     FlightConfig,
     FlightError,
     FlightResult,
+    Outcome,
     Say,
     Stage,
 )
@@ -152,18 +147,19 @@ class FlightService:
     def say(self, line: str) -> None:
         self.ctx.say(line)
 
-    def request_abort(self, reason: str, status: int = EXIT_ABORTED) -> None:
-        """Stop the flight: the fleet holds (frozen setpoints, then hold mode) and run returns."""
-        self.ctx.request_abort(reason, status)
+    def request_abort(self, reason: str, outcome: Outcome = Outcome.ABORTED) -> None:
+        """Stop the flight: the fleet holds (frozen setpoints, then hold mode) and run returns
+        with ``outcome``."""
+        self.ctx.request_abort(reason, outcome)
 
     def request_stop(self, reason: str, land: bool = False) -> None:
         """The operator's stop from elsewhere than the terminal (the browser view): what
-        Ctrl-C does (exit 130), the fleet then holding where it is or, with ``land``, landing
+        Ctrl-C does (interrupted), the fleet then holding where it is or, with ``land``, landing
         (``on_abort``; a lost link is not waited for, nor the flight resumed)."""
         self.ctx.config = dataclasses.replace(
             self.ctx.config, on_abort="land" if land else "hold", on_link_return="hold"
         )
-        self.request_abort(reason, EXIT_INTERRUPTED)
+        self.request_abort(reason, Outcome.INTERRUPTED)
 
     def loss_detection_time(self) -> float:
         """Sim seconds from a drone's last position to the fleet holding, at worst."""
@@ -209,9 +205,9 @@ class FlightService:
 
     # -- run ---------------------------------------------------------------------------------
     async def run(self) -> FlightResult:
-        """The whole sequence; never raises for flight problems (see ``status``)."""
+        """The whole sequence; never raises for flight problems (its outcome says them)."""
         ctx = self.ctx
-        status, reason = EXIT_OK, ""
+        outcome, reason = Outcome.OK, ""
         flight_time = None
         try:
             with frozen_heap():  # the imports' and the caller's objects
@@ -224,23 +220,27 @@ class FlightService:
                         await self._fly()
                     flight_time = time.monotonic() - t0
         except FlightError as exc:
-            status, reason = exc.status, str(exc)
+            outcome, reason = exc.outcome, str(exc)
             ctx.log.write("event", text=f"error: {reason}")  # printed once, by the caller
         except asyncio.CancelledError:
-            status, reason = EXIT_INTERRUPTED, "cancelled"
+            outcome, reason = Outcome.INTERRUPTED, "cancelled"
             raise
         finally:
             await self._shutdown()
-        if ctx.safety_violation and status != EXIT_SAFETY:
+        if ctx.safety_violation and outcome is not Outcome.SAFETY:
             # whatever came after it (even arrival), the flight broke its promise
-            status, reason = (
-                EXIT_SAFETY,
+            outcome, reason = (
+                Outcome.SAFETY,
                 "; ".join(
                     x for x in ("safety violation (measured separation below R)", reason) if x
                 ),
             )
-        result = self._result(status, reason, flight_time)
-        ctx.log.write("summary", lines=result.lines(ctx.mission.limits.safety_distance))
+        result = self._result(outcome, reason, flight_time)
+        ctx.log.write(
+            "summary",
+            outcome=outcome.name,
+            lines=result.lines(ctx.mission.limits.safety_distance),
+        )
         ctx.log.close()
         return result
 
@@ -262,11 +262,11 @@ class FlightService:
         await preflight.upload_geofences(ctx)
         await plan_flight(ctx, airborne=ctx.airborne_start)
 
-    def _result(self, status: int, reason: str, flight_time: float | None) -> FlightResult:
+    def _result(self, outcome: Outcome, reason: str, flight_time: float | None) -> FlightResult:
         ctx = self.ctx
         counts = ctx.stream.stats().setpoints if ctx.stream is not None else {}
         return FlightResult(
-            status=status,
+            outcome=outcome,
             reason=reason,
             drones={
                 a.id: DroneSummary(
@@ -294,7 +294,7 @@ class FlightService:
                 on_takeover=self.monitor.operator_command, on_refused=ctx.say,
             )  # fmt: skip
         except LinkError as exc:
-            raise FlightError(EXIT_NOT_READY, f"forward: {exc}") from None
+            raise FlightError(Outcome.NOT_READY, f"forward: {exc}") from None
         for fw in self._forwards:
             ctx.say(f"forward: {fw.url} (every vehicle's traffic; the operator's frames back)")
 
@@ -370,7 +370,7 @@ class FlightService:
             while not await self._follow():
                 await fleet_ops.hold_all(ctx, ctx.abort_reason)  # whatever comes next, hold
                 if not await self._after_abort():
-                    raise FlightError(ctx.abort_status, ctx.abort_reason)
+                    raise FlightError(ctx.abort_outcome, ctx.abort_reason)
             ctx.monitoring = False
             await self._end_at_goals()
         finally:
@@ -403,7 +403,7 @@ class FlightService:
         try:
             await feed.open()
         except OSError as exc:
-            raise FlightError(EXIT_NOT_READY, f"obstacle feed {where}: {exc.strerror}") from None
+            raise FlightError(Outcome.NOT_READY, f"obstacle feed {where}: {exc.strerror}") from None
         self._feed = feed
         ctx.say(f"obstacle feed: listening on udp {feed.host}:{feed.port} (JSON obstacles)")
 
@@ -442,12 +442,12 @@ class FlightService:
         if cfg.on_arrival == "land":
             errors = await fleet_ops.land_all(self.ctx)
             if errors:
-                raise FlightError(EXIT_ABORTED, "landing: " + "; ".join(errors))
+                raise FlightError(Outcome.ABORTED, "landing: " + "; ".join(errors))
         else:
             await fleet_ops.hold_all(self.ctx, "arrived")
         if far:
             raise FlightError(
-                EXIT_NOT_ARRIVED,
+                Outcome.NOT_ARRIVED,
                 f"not arrived (farther than {cfg.arrival_tolerance:g} m from the goal after "
                 f"settling): {', '.join(far)}",
             )
@@ -506,10 +506,10 @@ class FlightService:
         """The fleet holds; apply the policies. A lost link that comes back within
         ``link_return_timeout``: ``on_link_return`` resume (True: a new plan is streaming, every
         drone in offboard) or land; any other abort: ``on_abort`` (hold or land). False ends the
-        flight with the abort's status and reason."""
+        flight with the abort's outcome and reason."""
         ctx, cfg = self.ctx, self.ctx.config
         lost = [a for a in ctx.agents if a.stage is Stage.LOST]
-        if lost and ctx.abort_status == EXIT_ABORTED and cfg.on_link_return != "hold":
+        if lost and ctx.abort_outcome is Outcome.ABORTED and cfg.on_link_return != "hold":
             names = ", ".join(a.id for a in lost)
             ctx.say(
                 f"waiting up to {cfg.link_return_timeout:g} s for {names} "
@@ -565,7 +565,7 @@ class FlightService:
         await fleet_ops.wait_still(ctx, ctx.agents, ctx.config.takeoff_timeout)
         down = [a.id for a in ctx.agents if not a.airborne]
         if down:
-            raise FlightError(EXIT_ABORTED, f"not airborne: {', '.join(down)}")
+            raise FlightError(Outcome.ABORTED, f"not airborne: {', '.join(down)}")
         await plan_resume(ctx)
         ctx.resumed = True
         ctx.clear_abort()
@@ -626,7 +626,7 @@ async def fly_mission(
 async def _serve_and_run(
     view: LiveView | None, service: FlightService, signals: bool
 ) -> FlightResult:
-    """The flight, with ``view`` served while it lasts (its address taken: exit 3, nothing
+    """The flight, with ``view`` served while it lasts (its address taken: not ready, nothing
     connected)."""
     from ..web import serving
 
@@ -635,7 +635,7 @@ async def _serve_and_run(
             return await _run_service(service, signals)
     except FlightError as exc:
         service.ctx.log.close()
-        return FlightResult(status=exc.status, reason=str(exc))
+        return FlightResult(outcome=exc.outcome, reason=str(exc))
 
 
 async def _run_service(service: FlightService, handle_signals: bool) -> FlightResult:
@@ -649,7 +649,7 @@ async def _run_service(service: FlightService, handle_signals: bool) -> FlightRe
         nonlocal hits
         hits += 1
         if hits == 1 and service.commanding:
-            service.request_abort(f"{name}: the operator stopped the flight", EXIT_INTERRUPTED)
+            service.request_abort(f"{name}: the operator stopped the flight", Outcome.INTERRUPTED)
         elif task is not None:  # nothing commanded yet, or the second signal: stop at once
             service.say(f"{name}: exiting at once")
             task.cancel()

@@ -7,7 +7,10 @@ holds ``monotonic_origin``, the monotonic time of ``t = 0``. A setpoint line hol
 mission time ``t_plan`` and the fleet-frame and drone-local position, velocity and
 acceleration; a telemetry line the MAVLink message as ``msg`` (its type) and its fields; a
 tracking line the service's own tracking error ``error`` (m) of one LOCAL_POSITION_NED, at the
-mission time ``t_plan`` the vehicle measured it.
+mission time ``t_plan`` the vehicle measured it. The last line (``summary``) holds how the
+flight ended, ``outcome`` (an :class:`~gcs_bezier.service.config.Outcome`'s name, such as
+``OK`` or ``ABORTED``), and the result's ``lines`` as printed (logs written before outcomes
+hold no ``outcome`` and say ``result: FAILED (exit 4)``: :mod:`gcs_bezier.report` reads both).
 
 Beside it, ``flight.tlog``: every frame of every link, received and sent, raw, in the format
 MAVProxy and QGroundControl replay (:mod:`gcs_bezier.link.tlog`); :meth:`FlightLog.attach_link`

@@ -15,7 +15,7 @@ import numpy as np
 
 from ..plan import min_pair_distance
 from .agent import DroneAgent
-from .config import EXIT_SAFETY, Stage
+from .config import Outcome, Stage
 from .context import FlightContext
 from .positions import PositionTable
 from .preflight import MIN_POSITION_TIMEOUT, MONITOR_PERIOD, duplicate_id
@@ -88,7 +88,7 @@ class Monitor:
 
     def _check_separation(self, a: DroneAgent) -> None:
         """The distance from ``a`` (as it measured itself) to every other drone at that
-        instant; below R: a safety violation, the fleet holds, the exit status says so."""
+        instant; below R: a safety violation, the fleet holds, the outcome says so."""
         ctx = self.ctx
         st = a.link.state
         if st.position_measured is None or len(ctx.agents) < 2:
@@ -104,7 +104,7 @@ class Monitor:
             b = ctx.agents[k]
             why = f"safety violation: {a.id} and {b.id} measured {d:.2f} m apart < R = {r:g} m"
             ctx.log.write("safety", a.id, other=b.id, distance=d, safety_distance=r)
-            ctx.request_abort(why, EXIT_SAFETY)
+            ctx.request_abort(why, Outcome.SAFETY)
 
     def _measure_tracking(self, a: DroneAgent) -> None:
         """|measured - planned| at the instant the vehicle measured (its boot clock), once per

@@ -12,7 +12,7 @@ import numpy as np
 from ..plan import Plan
 from ..planner.fleet import plan_mission
 from ..planner.replan import world_at
-from .config import EXIT_NO_PLAN, FlightError, Stage
+from .config import FlightError, Outcome, Stage
 from .context import FlightContext
 from .plans import concat_plans, plan_between, plan_or_fail
 
@@ -142,7 +142,7 @@ def _check_floor(ctx: FlightContext, plan: Plan, max_local_down: np.ndarray, wha
         low = max(float(np.max(s.control_points[:, 2])) for s in tr.segments) - ground[i]
         if low > max_local_down[i] + 1e-9:
             raise FlightError(
-                EXIT_NO_PLAN,
+                Outcome.NO_PLAN,
                 f"no plan for the {what}: {a.id} would come down to {-low:.2f} m above "
                 f"its ground (floor {-max_local_down[i]:.2f} m)",
             )

@@ -10,7 +10,7 @@ import numpy as np
 from ..mission import Mission, MissionError, mission_to_dict, parse_mission
 from ..plan import BezierSegment, Plan, Trajectory
 from ..planner.fleet import PlanResult, plan_mission
-from .config import EXIT_NO_PLAN, FlightError
+from .config import FlightError, Outcome
 
 __all__ = ["TRANSIT_LIMITS", "concat_plans", "plan_between", "plan_or_fail", "sub_mission"]
 
@@ -86,7 +86,7 @@ def plan_between(
     try:
         sub = sub_mission(mission, name, starts, goals, floor_down, ceiling_down)
     except MissionError as exc:
-        raise FlightError(EXIT_NO_PLAN, f"no plan for the {what}: {exc}") from None
+        raise FlightError(Outcome.NO_PLAN, f"no plan for the {what}: {exc}") from None
     return plan_or_fail(plan_mission(sub), what)
 
 
@@ -95,4 +95,4 @@ def plan_or_fail(result: PlanResult, what: str) -> Plan:
         return result.plan
     reason = result.reason or "the planner returned no certified plan"
     hints = "".join(f"\n  hint: {h}" for h in result.hints)
-    raise FlightError(EXIT_NO_PLAN, f"no plan for the {what}: {reason}{hints}")
+    raise FlightError(Outcome.NO_PLAN, f"no plan for the {what}: {reason}{hints}")

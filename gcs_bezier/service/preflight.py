@@ -17,7 +17,7 @@ from ..link import DroneLink, Flavor, LinkError, LinkTimeout, LinkURL
 from ..link.airtime import radio_warning
 from ..mission import Mission
 from .agent import DroneAgent
-from .config import EXIT_NOT_READY, EXIT_USAGE, FlightConfig, FlightError, Stage
+from .config import FlightConfig, FlightError, Outcome, Stage
 from .context import FlightContext
 from .fence import GeofenceUnusable, upload_geofence
 from .lag import DEFAULT_TRACKING_TOLERANCE
@@ -49,26 +49,30 @@ def check_mission(mission: Mission) -> FleetFrame:
     m = mission
     if m.origin is None:
         raise FlightError(
-            EXIT_USAGE,
+            Outcome.UNUSABLE_MISSION,
             f"mission {m.name!r} has no origin: flying needs the geodetic origin of the "
             "fleet frame (origin: {lat, lon, alt})",
         )
     if m.dims != 3:
-        raise FlightError(EXIT_USAGE, f"mission {m.name!r} is 2-D: flying needs dims: 3")
+        raise FlightError(
+            Outcome.UNUSABLE_MISSION, f"mission {m.name!r} is 2-D: flying needs dims: 3"
+        )
     missing = [d.id for d in m.drones if not d.link]
     if missing:
-        raise FlightError(EXIT_USAGE, f"drones without a link URL: {', '.join(missing)}")
+        raise FlightError(
+            Outcome.UNUSABLE_MISSION, f"drones without a link URL: {', '.join(missing)}"
+        )
     early = [o.id for o in m.obstacles if o.moving and o.appear_at <= 0.0]
     if early:
         raise FlightError(
-            EXIT_USAGE,
+            Outcome.UNUSABLE_MISSION,
             f"moving obstacles known from the start ({', '.join(early)}) are not supported by "
             "fly yet (the climb and the transition come before the mission clock); one that "
             "appears later (appear_at > 0) is replanned for in flight",
         )
     if m.on_link_return == "resume" and any(o.moving for o in m.obstacles):
         raise FlightError(
-            EXIT_USAGE,
+            Outcome.UNUSABLE_MISSION,
             "on_link_return: resume with moving obstacles is not supported yet (a resumed "
             "flight restarts the mission clock); use land or hold",
         )
@@ -101,7 +105,7 @@ async def connect(
                 allow_unsigned=cfg.allow_unsigned,
             )
         except LinkError as exc:
-            raise FlightError(EXIT_USAGE, f"{d.id}: {exc}") from None
+            raise FlightError(Outcome.UNUSABLE_MISSION, f"{d.id}: {exc}") from None
         agent = DroneAgent(i, d, link, ctx.say, ctx.log)
 
         def on_telemetry(m: Any, drone: str = d.id) -> None:
@@ -118,14 +122,14 @@ async def connect(
         try:
             await a.link.open()
         except LinkError as exc:
-            raise FlightError(EXIT_NOT_READY, f"{a.id}: {exc}") from None
+            raise FlightError(Outcome.NOT_READY, f"{a.id}: {exc}") from None
         if on_open is not None:
             on_open(a)
         a.set_stage(Stage.CONNECTING, a.drone.link)
     results = await asyncio.gather(*(_ready(a, cfg) for a in ctx.agents))
     errors = [e for e in results if e]
     if errors:
-        raise FlightError(EXIT_NOT_READY, "\n  ".join(["not ready:", *errors]))
+        raise FlightError(Outcome.NOT_READY, "\n  ".join(["not ready:", *errors]))
 
 
 async def _ready(a: DroneAgent, cfg: FlightConfig) -> str | None:
@@ -164,11 +168,11 @@ def preflight(ctx: FlightContext) -> None:
         _level_grounds(ctx)
         problems = _fleet_problems(ctx)
     if problems:
-        raise FlightError(EXIT_NOT_READY, "\n  ".join(["preflight failed:", *problems]))
+        raise FlightError(Outcome.NOT_READY, "\n  ".join(["preflight failed:", *problems]))
     flavors = {a.link.flavor for a in ctx.agents}
     if len(flavors) > 1:
         names = ", ".join(f"{a.id} {a.link.flavor.value}" for a in ctx.agents)
-        raise FlightError(EXIT_NOT_READY, f"preflight failed: mixed autopilot flavors ({names})")
+        raise FlightError(Outcome.NOT_READY, f"preflight failed: mixed autopilot flavors ({names})")
     ctx.flavor = flavors.pop()
     if ctx.autopilot_takeoff and not ctx.airborne_start:
         _check_vertical_climb(ctx)
@@ -309,7 +313,7 @@ def _check_vertical_climb(ctx: FlightContext) -> None:
         if d < r:
             assert ctx.flavor is not None
             raise FlightError(
-                EXIT_NOT_READY,
+                Outcome.NOT_READY,
                 f"preflight failed: {a.id} and {b.id} stand {d:.2f} m apart, less than "
                 f"R = {r:g} m: {ctx.flavor.value}'s vertical NAV_TAKEOFF climb would not be "
                 "separated",
@@ -332,7 +336,7 @@ async def check_vehicle_limits(ctx: FlightContext) -> None:
         try:
             new, notes = clamped(ctx.mission.limits, by_id)
         except ValueError as exc:
-            raise FlightError(EXIT_NOT_READY, f"preflight failed: {exc}") from None
+            raise FlightError(Outcome.NOT_READY, f"preflight failed: {exc}") from None
         for note in notes:
             ctx.say(f"clamp limits: {note}")
         ctx.mission = ctx.mission.model_copy(update={"limits": new})
@@ -340,7 +344,7 @@ async def check_vehicle_limits(ctx: FlightContext) -> None:
     if problems:
         problems.append("lower the mission's limits, or fly with --clamp-limits")
         raise FlightError(
-            EXIT_NOT_READY, "\n  ".join(["preflight failed: vehicle limits:", *problems])
+            Outcome.NOT_READY, "\n  ".join(["preflight failed: vehicle limits:", *problems])
         )
 
 
@@ -435,7 +439,7 @@ async def upload_geofences(ctx: FlightContext) -> None:
     errors = [e for e in await asyncio.gather(*(one(a) for a in ctx.agents)) if e]
     if errors:
         raise FlightError(
-            EXIT_NOT_READY, "\n  ".join(["preflight failed: geofence upload:", *errors])
+            Outcome.NOT_READY, "\n  ".join(["preflight failed: geofence upload:", *errors])
         )
     ctx.say(
         f"geofence uploaded to every drone and read back: each takes its on_breach action "

@@ -32,7 +32,7 @@ import numpy as np
 
 from ..mission import Mission
 from ..plan import Plan
-from ..service.config import EXIT_NOT_READY, FlightConfig, FlightError, Say
+from ..service.config import FlightConfig, FlightError, Outcome, Say
 from ..service.status import FleetStatus
 from .server import EventStream, HttpServer, Request, Response, is_loopback, json_response
 from .server import parse_address as parse_address
@@ -150,12 +150,12 @@ class LiveView:
         self._broadcast("line", json.dumps(item))
 
     async def start(self) -> None:
-        """Listen; a FlightError (exit 3: nothing connected yet) if the address is taken."""
+        """Listen; a FlightError (not ready: nothing connected yet) if the address is taken."""
         try:
             await self._http.start()
         except OSError as exc:
             raise FlightError(
-                EXIT_NOT_READY, f"--http {self.host}:{self._http.port}: {exc.strerror or exc}"
+                Outcome.NOT_READY, f"--http {self.host}:{self._http.port}: {exc.strerror or exc}"
             ) from None
         self._ticker = asyncio.create_task(self._tick(), name="live view")
 
