@@ -6,7 +6,8 @@ at the duration ours finds, as they plan at a fixed duration only), and seeded r
 2 to 500 drones (:func:`random_fleet`). Methods: ours (``qp``) with every constraint strategy,
 and the baselines of ``planner.method`` (``nlp``, ``grid:1``, ``ipopt:1``; ipopt needs the
 ``bench`` extra). Each run is capped (``--cap`` s, "> cap" otherwise, and a method capped on a
-fleet is not run on larger ones). Per case and method: median and p90 planning time, the exact
+fleet is not run on larger ones; one whose first run took over ``SLOW`` s is not run again on
+that case). Per case and method: median and p90 planning time, the exact
 check's time, iterations, cost (eq. 26), duration, the exact minimum separation, the worst bound
 violation, certified or not, and the peak memory the run added to the process.
 
@@ -52,7 +53,8 @@ from gcs_bezier.planner.fleet import PlanResult, plan_mission  # noqa: E402
 SIZES = (2, 5, 10, 16, 25, 50, 100, 200, 500)
 STRATEGIES = ("adaptive", "subdivide:8", "subdivide:4", "elevate:4", "hull")
 BASELINES = ("nlp", "grid:1", "ipopt:1")
-CAP = 60.0  # s per run
+CAP = 30.0  # s per run
+SLOW = 3.0  # s: a method whose first run took longer is not run again on that case
 SPACING = 5.0  # m between the cells random starts and goals are drawn from
 BEGIN, END = "<!-- bench_all: begin -->", "<!-- bench_all: end -->"
 VERSIONS = ("numpy", "scipy", "osqp", "daqp", "piqp", "casadi")
@@ -313,7 +315,8 @@ def sweep(all_cases: list[Case], cap: float, say: Any) -> tuple[list[dict[str, A
         runs = {label: Runs() for label, _, _ in plans}
         for _ in range(repeats(case.drones)):
             for label, mission, strategy in plans:
-                if label in capped_at or runs[label].capped:
+                done = runs[label]
+                if label in capped_at or done.capped or (done.plan_s and done.plan_s[0] > SLOW):
                     continue
                 run(mission, strategy, runs[label], cap)
         for label, _, _ in plans:
