@@ -496,7 +496,8 @@ def section(rows: list[dict[str, Any]], command: str, cap: float, pictures: list
         f"Machine: {machine_line()}. Versions: {versions()}.",
         "",
         f'Command: `{command}`. Cap {cap:g} s per run ("> cap": not finished; a method capped '
-        "on a random fleet is not run on the larger ones). Times are planning only; the exact "
+        f"on a random fleet is not run on the larger ones; one slower than {SLOW:g} s runs once "
+        "per case, its median that run). Times are planning only; the exact "
         "check is timed apart (check ms). Ratios are of medians of this one run, against ours "
         "(`qp adaptive`). Peak MB: resident memory the first run added to the process.",
         "",
