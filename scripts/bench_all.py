@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import datetime
+import gc
 import importlib.metadata
 import importlib.util
 import math
@@ -181,6 +182,7 @@ def run(mission: Mission, constraints: str | None, runs: Runs, cap: float) -> No
     """One plan and its exact check, timed, into ``runs`` (``capped`` when it took too long)."""
     import time
 
+    gc.collect()  # the garbage of the run before (a baseline's) is not this run's to collect
     before = _status_kb("VmRSS") if _reset_peak() else None
     try:
         with capped(cap):
