@@ -18,12 +18,13 @@ demo: $(STAMP)
 
 # pytest exits 5 when it collected no test: treat that as a failure, like any other non-zero.
 # Two pytest workers (one on a single core): the flight tests wait on sim time, so the suite
-# takes about two thirds of the time it takes in one process.
+# takes about two thirds of the time it takes in one process; a worker that runs out of tests
+# takes some of the other's (worksteal), so that no long flight is left to run alone at the end.
 JOBS ?= $(shell $(PYTHON) -c "import os; print(min(2, os.cpu_count() or 1))")
 test: $(STAMP)
 	$(BIN)/ruff check gcs_bezier sitl_mock tests scripts
 	$(BIN)/python -m mypy
-	$(BIN)/python -m pytest -q -n $(JOBS)
+	$(BIN)/python -m pytest -q -n $(JOBS) --dist worksteal
 
 # The flights too heavy for the suite's budget (swap50 on both fitted models), alone: about
 # 4 minutes on a 2-core machine.

@@ -274,12 +274,12 @@ def test_mission_file_too_large(
     assert code == 2 and "too large" in err
 
 
-@pytest.mark.parametrize("n", [1000, 5000])
+@pytest.mark.parametrize("n", [1000, 1001])
 def test_large_fleet_refused_up_front(
     n: int, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """Every drone crosses the centre of a circle (all pairs can meet): refused for its memory
-    before any planning (1000 drones), or for its size (5000)."""
+    before any planning (1000 drones), or for its size (1001: one more than a mission holds)."""
     data = mission_data()
     data["obstacles"] = []
     drone = data["drones"][0]
