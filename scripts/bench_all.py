@@ -46,6 +46,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from bench_baselines import fmt  # noqa: E402  (beside this script)
+
 from gcs_bezier.bench import examples_dir, machine_line  # noqa: E402
 from gcs_bezier.checker import CheckReport, check_plan  # noqa: E402
 from gcs_bezier.mission import Mission, MissionError, load_mission, parse_mission  # noqa: E402
@@ -234,10 +236,6 @@ def row(case: Case, method: str, runs: Runs, cap: float) -> dict[str, Any]:
     return out
 
 
-def _f(x: Any, spec: str) -> str:
-    return "" if x is None else format(x, spec)
-
-
 def table(rows: list[dict[str, Any]]) -> list[str]:
     """The markdown table of every row, ratios to ours (``qp adaptive``) per case."""
     out = [
@@ -265,11 +263,11 @@ def table(rows: list[dict[str, Any]]) -> list[str]:
         viol = r.get("bound_violation")
         out.append(
             head + f"| {r['median_ms']:.1f} | {r['p90_ms']:.1f} | {ratio} "
-            f"| {_f(r.get('check_ms'), '.1f')} | {_f(r.get('iterations'), 'd')} "
-            f"| {_f(r.get('cost'), '.6g')} | {_f(r.get('duration'), '.3f')} "
-            f"| {_f(r.get('min_separation'), '.4f')} "
+            f"| {fmt(r.get('check_ms'), '.1f')} | {fmt(r.get('iterations'), 'd')} "
+            f"| {fmt(r.get('cost'), '.6g')} | {fmt(r.get('duration'), '.3f')} "
+            f"| {fmt(r.get('min_separation'), '.4f')} "
             f"| {'' if viol is None else ('none' if viol <= 0 else f'{viol:.3g}')} "
-            f"| {cert} | {_f(r.get('peak_mb'), '.0f')} |"
+            f"| {cert} | {fmt(r.get('peak_mb'), '.0f')} |"
         )
     return out
 

@@ -87,7 +87,8 @@ def bench(path: Path, repeat: int) -> tuple[list[dict[str, Any]], float]:
     return rows, duration
 
 
-def _fmt(x: Any, spec: str) -> str:
+def fmt(x: Any, spec: str) -> str:
+    """``x`` formatted by ``spec``; blank for None (a cell of a markdown table)."""
     return "" if x is None else format(x, spec)
 
 
@@ -113,9 +114,9 @@ def table(rows: list[dict[str, Any]]) -> list[str]:
         else:
             cert = f"**no** ({r['reason'].removeprefix('NOT CERTIFIED: ')})"
         out.append(
-            f"| {r['mission']} | {r['method']} | {_fmt(r.get('duration'), '.3f')} "
-            f"| {_fmt(r.get('median_ms'), '.1f')} | {ratio} | {_fmt(r.get('iterations'), 'd')} "
-            f"| {_fmt(r.get('cost'), '.6g')} | {cost} | {_fmt(r.get('min_separation'), '.4f')} "
+            f"| {r['mission']} | {r['method']} | {fmt(r.get('duration'), '.3f')} "
+            f"| {fmt(r.get('median_ms'), '.1f')} | {ratio} | {fmt(r.get('iterations'), 'd')} "
+            f"| {fmt(r.get('cost'), '.6g')} | {cost} | {fmt(r.get('min_separation'), '.4f')} "
             f"| {cert} |"
         )
     return out
@@ -149,7 +150,7 @@ def targets(rows: list[dict[str, Any]]) -> list[str]:
             f"certified where theirs is not | {speed:.0f}x, certified: ours "
             f"{'yes' if ours['certified'] else 'no'}, ipopt "
             f"{'yes' if ipopt['certified'] else 'no'} (min separation "
-            f"{_fmt(ipopt.get('min_separation'), '.3f')} m) | {'yes' if met else '**no**'} |"
+            f"{fmt(ipopt.get('min_separation'), '.3f')} m) | {'yes' if met else '**no**'} |"
         )
     elif ipopt is not None:
         out.append(f"| ours vs ipopt gridded on example 2 | {ipopt['reason']} | **no** |")

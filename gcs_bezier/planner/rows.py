@@ -104,10 +104,13 @@ class RowSet:
         rows, cols, vals = zip(*parts, strict=True)
         return np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
 
-    def _separation_entries(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """:meth:`entries` of the selected separation rows: ``+n c_k / |row|`` on drone a's
-        block, the negative on drone b's (pairs), ``1 / |row|`` on the slack."""
-        n_d, d, nz = self.shape
+    def _separation_values(
+        self, idx: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Of the selected rows ``idx``: the positions ``r`` of the separation rows, their group
+        ``g`` and control point ``k``, and their coefficients ``n c_k / |row|`` on drone a's
+        block (``(len(r), d nz)``)."""
+        _, d, nz = self.shape
         k_sep = self.sep.coef.shape[1] if self.sep.size else 1
         r = np.flatnonzero(idx < self.sep.size)
         g, k = np.divmod(idx[r], k_sep)
@@ -116,6 +119,13 @@ class RowSet:
             * self.sep.coef[g, k][:, None, :]
             / self.sep.norm[g, k][:, None, None]
         ).reshape(len(r), d * nz)
+        return r, g, k, vals
+
+    def _separation_entries(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`entries` of the selected separation rows: ``+n c_k / |row|`` on drone a's
+        block, the negative on drone b's (pairs), ``1 / |row|`` on the slack."""
+        n_d, d, nz = self.shape
+        r, g, k, vals = self._separation_values(idx)
         block = np.arange(d * nz)
         pair = self.sep.b[g] >= 0
         rows = [np.repeat(r, d * nz), np.repeat(r[pair], d * nz), r]
@@ -132,16 +142,8 @@ class RowSet:
         matrix of :meth:`entries`, written block by block: the small fleets' hot path)."""
         n_d, d, nz = self.shape
         out = np.zeros((len(idx), self.n_cols))
-        k_sep = self.sep.coef.shape[1] if self.sep.size else 1
-        is_sep = idx < self.sep.size
-        r = np.flatnonzero(is_sep)
+        r, g, k, vals = self._separation_values(idx)
         if len(r):
-            g, k = np.divmod(idx[r], k_sep)
-            vals = (
-                self.sep.direction[g][:, :, None]
-                * self.sep.coef[g, k][:, None, :]
-                / self.sep.norm[g, k][:, None, None]
-            ).reshape(len(r), d * nz)
             block = np.arange(d * nz)
             out[r[:, None], (self.sep.a[g] * d * nz)[:, None] + block] = vals
             pair = self.sep.b[g] >= 0
