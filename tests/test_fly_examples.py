@@ -42,8 +42,9 @@ SPEED_BY_SIZE = {
     # real time, as the paper flies it: walker2 leaves a window of about 0.9 s (7.75 s on,
     # every replan is uncertified), and at 2x a loaded machine's replan lead filled it (PX4,
     # its 0.3 s setpoint lead added: switch at 7.8 s, no certified replan, braked); ArduCopter
-    # has no setpoint lead, and its flight stays at 2x
+    # has no setpoint lead, but beside two busy processes at 2x its replan came too late too
     ("paper_ex1_two_drones", "px4"): 1.0,
+    ("paper_ex1_two_drones", "ardupilot"): 1.0,
     ("swap16", "ardupilot"): 1.0,  # at 2x beside another test process: held, 0.73 m off
     ("swap50", "px4"): 0.5,
     ("swap50", "ardupilot"): 0.5,
