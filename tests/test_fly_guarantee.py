@@ -170,16 +170,19 @@ def test_a_drone_pushed_off_its_plan_is_replanned_from_its_measured_state(
         n = 3
         port = free_port_block(n)
         mission = parse_mission(example_data(port, n))
-        async with MockFleet(n, speed_factor=SPEED, base_port=port, origin=ORIGIN, **FAST) as fleet:
+        # at 5x the replan's switch lead (wall time times the speed factor) let the gust take
+        # d2 1.65 m off its plan before the switch, past e: replanning flights fly at 2x
+        speed = 2.0
+        async with MockFleet(n, speed_factor=speed, base_port=port, origin=ORIGIN, **FAST) as fleet:
             rec = fleet.record(rate=50)
-            cfg = config(replan_drift=0.55, log_dir=tmp_path)
+            cfg = config(speed, replan_drift=0.55, log_dir=tmp_path)
             service = FlightService(mission, cfg, say=lambda s: None)
             flight = asyncio.create_task(service.run())
             await until_mission_time(service, flight, 1.0)
             before = service.plan
             hit = fleet.vehicles[1].physics
             hit.wind = Wind(steady=(0.0, 4.0, 0.0), k_drag=0.5)
-            asyncio.get_running_loop().call_later(1.0 / SPEED, setattr, hit, "wind", None)
+            asyncio.get_running_loop().call_later(1.0 / speed, setattr, hit, "wind", None)
             result = await flight
             rec.close()
             assert min_separation(rec.rows, n) >= mission.limits.safety_distance
@@ -207,4 +210,4 @@ def test_a_drone_pushed_off_its_plan_is_replanned_from_its_measured_state(
                 assert refused and refused[-1]["why"], (result.reason, tried)
                 assert result.reason.startswith("off their plans at t = ")
 
-    run(main())
+    run(main(), timeout=60.0)

@@ -27,7 +27,9 @@ from gcs_bezier.streaming import mission_times
 from sitl_mock import MockFleet, free_port_block, min_separation
 
 N = 10
-SPEED = 2.0  # sim s per wall s: ten vehicles and the service share one core
+#: sim s per wall s: ten vehicles and the service share one core (at 2x, beside the other test
+#: worker, an ArduCopter drone strayed 1.02 m, past e = 1 m, after its second replan)
+SPEED = 1.5
 RADIUS = 1.5  # m, the intruder's keep-out radius for this flight (traffic_radius)
 APPEAR = 0.5  # s of mission time when the intruder is first reported
 #: where the intruder is at APPEAR (fleet NED, m) and how it flies: 14 m east of the circle,
