@@ -20,7 +20,7 @@ machine, versions and command) and the pictures into ``docs/img/``:
   between its sample instants, beside ours.
 
     python scripts/bench_all.py                     # everything (see docs/benchmarks.md)
-    python scripts/bench_all.py --sizes 2,5 --cap 5 --out /tmp/bench --no-doc   # a quick look
+    python scripts/bench_all.py --sizes 2,5 --cap 5 --out out/bench --no-doc   # a quick look
 """
 
 from __future__ import annotations
