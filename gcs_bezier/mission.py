@@ -974,9 +974,13 @@ def _size_problem(data: dict[str, Any]) -> str:
     dims = data["dims"] if data.get("dims") in (2, 3) else 3
     degree = setting("degree", 8, MAX_DEGREE)
     segments = setting("segments", 1, MAX_SEGMENTS)
-    n = count("drones")
-    pairs = _near_pairs(data, dims) if 1 < n <= lim.MAX_PLAN_DRONES else None
-    problem = lim.size_problem(n, count("obstacles"), dims, degree, segments, pairs)
+    n, obstacles = count("drones"), count("obstacles")
+    problem = lim.size_problem(n, obstacles, dims, degree, segments)
+    if problem and 1 < n <= lim.MAX_PLAN_DRONES:  # every pair too many: count the near ones
+        # (only then: every replan parses its mission, and most fit with every pair counted)
+        pairs = _near_pairs(data, dims)
+        if pairs is not None:
+            problem = lim.size_problem(n, obstacles, dims, degree, segments, pairs)
     return f"drones: {problem}" if problem else ""
 
 

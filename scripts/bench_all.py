@@ -47,6 +47,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from bench_baselines import fmt  # noqa: E402  (beside this script)
+from bench_baselines import targets as baseline_targets  # noqa: E402
 
 from gcs_bezier.bench import examples_dir, machine_line  # noqa: E402
 from gcs_bezier.checker import CheckReport, check_plan  # noqa: E402
@@ -275,8 +276,6 @@ def table(rows: list[dict[str, Any]]) -> list[str]:
 def targets(rows: list[dict[str, Any]]) -> list[str]:
     """Issue 11's comparison targets on example 2 (``bench_baselines.targets``), ours being
     ``qp adaptive`` at its minimum time and the baselines at that duration."""
-    from bench_baselines import targets as baseline_targets
-
     named = {"qp adaptive": "qp", "nlp": "nlp", "ipopt:1": "ipopt:1"}
     picked = [
         {**r, "mission": r["case"], "method": named[r["method"]]}
