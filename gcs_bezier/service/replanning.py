@@ -107,8 +107,13 @@ class Replanned:
     reason: str = ""
 
 
-def replan_job(*args: Any, **kwargs: Any) -> Replanned:
-    """:func:`~gcs_bezier.planner.replan.replan_first`, as the worker runs it."""
+def replan_job(*args: Any, ready_in: list[float] | None = None, **kwargs: Any) -> Replanned:
+    """:func:`~gcs_bezier.planner.replan.replan_first`, as the worker runs it. ``ready_in``:
+    per switch instant, the seconds from now by which its plan must be back (the worker's
+    process reads them on its own clock: a deadline on the service's may not be its own)."""
+    if ready_in is not None:
+        now = time.monotonic()
+        kwargs["ready_by"] = [now + s for s in ready_in]
     r = replan_first(*args, **kwargs)
     return Replanned(r.plan, r.t_switch, r.piece.reason)
 
@@ -226,13 +231,13 @@ class Replanner:
             self.ctx.say(f"{DIED}; another is started")
             return None
 
-    def _ready_by(self, switches: list[float]) -> list[float]:
-        """Per switch instant (mission time), the ``time.monotonic()`` by which its plan must
+    def _ready_in(self, switches: list[float]) -> list[float]:
+        """Per switch instant (mission time), the wall seconds from now by which its plan must
         be back: before the stream samples past it (its lag-compensation lead included)."""
-        ctx, wall, now = self.ctx, time.monotonic(), self._mission_time()
+        ctx, now = self.ctx, self._mission_time()
         assert ctx.stream is not None and now is not None
         ahead = ctx.stream.max_lead + SWITCH_MARGIN
-        return [wall + ctx.config.wall(t - ahead - now) for t in switches]
+        return [ctx.config.wall(t - ahead - now) for t in switches]
 
     def _lead(self, expected: float) -> float:
         """Sim s from now to a switch instant for a computation expected to take ``expected``
@@ -322,7 +327,7 @@ class Replanner:
             mission_plan,
             switches,
             states_at=states,
-            ready_by=self._ready_by(switches),
+            ready_in=self._ready_in(switches),
             tracking_tolerance=ctx.tracking_tolerance,
             known_at=now,
         )
