@@ -10,6 +10,8 @@ from typing import Any
 
 import pytest
 
+from sitl_mock.stall_free_clock import stall_free_time
+
 # MAVLink signing persists each key's last outgoing timestamp (gcs_bezier/link/signing.py):
 # the tests' keys must not leave files in the user's state directory
 os.environ["GCS_BEZIER_STATE_DIR"] = tempfile.mkdtemp(prefix="gcs-bezier-test-state-")
@@ -19,6 +21,16 @@ os.environ["GCS_BEZIER_STATE_DIR"] = tempfile.mkdtemp(prefix="gcs-bezier-test-st
 # mock vehicles fly in real time)
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _stall_free_time() -> Any:
+    """The suite's flights share their process with the mock vehicles they fly, sped up: on a
+    busy machine, the time the process waits for a CPU is taken out of its clock, so that load
+    slows a flight down rather than letting its vehicles fly unattended while the ground waits
+    (sitl_mock/stall_free_clock.py). Processes the tests start keep the wall's clock."""
+    with stall_free_time() as clock:
+        yield clock
 
 
 @pytest.fixture

@@ -1,0 +1,90 @@
+"""Time for a simulated world that shares its process with the ground station: wall time less
+the time the process waited for a CPU.
+
+The mock's vehicles and the service under test run in one process (the test suite), the
+vehicles usually sped up. On a busy machine that process is *runnable but not running* for
+tens to hundreds of milliseconds at a time. When it runs again the physics catches up, and
+the vehicles have flown those instants on setpoints the ground never had the chance to send,
+stretched by the speed factor: 0.3 s of waiting at 3x is almost a second of flight
+unattended. A real vehicle does not stop while the ground waits, but neither does it stop
+because *its simulator's* machine is busy; in one process the two cannot be told apart.
+
+Linux counts, per thread, the time it waited on a run queue (``/proc/<pid>/task/<tid>/
+schedstat``, second field, nanoseconds; the kernel's ``Documentation/scheduler/
+sched-stats.rst``). This clock is ``time.monotonic()`` less that wait of the event loop's
+thread: it stands still while the loop could not run, and runs at the wall's rate otherwise,
+while the process computes, blocks or sleeps. So a busy machine slows a flight down instead
+of making it stray, and a service that blocks its own loop is still seen to be late.
+
+:func:`stall_free_time` installs it as ``time.monotonic`` (which asyncio's loop reads) for
+one process, and is a no-op where the kernel does not count run-queue waits.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import threading
+import time
+from collections.abc import Callable, Iterator
+
+__all__ = ["StallFreeClock", "stall_free_time"]
+
+
+class StallFreeClock:
+    """``monotonic()`` less the run-queue wait of one thread since this clock was made.
+
+    Never goes back: a thread reading it while the watched thread waits on a run queue sees
+    the wait only once that thread runs again, and the clock then stands still until the wall
+    has caught up with what it already returned.
+    """
+
+    def __init__(
+        self, thread: threading.Thread | None = None, wall: Callable[[], float] = time.monotonic
+    ) -> None:
+        tid = (thread or threading.main_thread()).native_id
+        self._fd = os.open(f"/proc/self/task/{tid}/schedstat", os.O_RDONLY)
+        self._wall = wall
+        self._wait0 = self._read_wait()
+        self._last = -float("inf")
+
+    def _read_wait(self) -> int:
+        # fields: time on the CPU, time waiting on a run queue (ns), timeslices
+        return int(os.pread(self._fd, 64, 0).split()[1])
+
+    def waited(self) -> float:
+        """Seconds the thread has waited for a CPU since this clock was made."""
+        return (self._read_wait() - self._wait0) * 1e-9
+
+    def monotonic(self) -> float:
+        t = self._wall() - self.waited()
+        if t < self._last:
+            return self._last
+        self._last = t
+        return t
+
+    def monotonic_ns(self) -> int:
+        return int(self.monotonic() * 1e9)
+
+    def close(self) -> None:
+        os.close(self._fd)
+
+
+@contextlib.contextmanager
+def stall_free_time() -> Iterator[StallFreeClock | None]:
+    """Within the block, ``time.monotonic`` and ``time.monotonic_ns`` of this process are a
+    :class:`StallFreeClock` of the main thread; yields it, or None (and changes nothing) where
+    the kernel keeps no run-queue statistics."""
+    wall, wall_ns = time.monotonic, time.monotonic_ns
+    try:
+        clock = StallFreeClock(wall=wall)
+        clock.monotonic()
+    except (OSError, IndexError, ValueError):
+        yield None
+        return
+    time.monotonic, time.monotonic_ns = clock.monotonic, clock.monotonic_ns  # type: ignore[assignment]
+    try:
+        yield clock
+    finally:
+        time.monotonic, time.monotonic_ns = wall, wall_ns  # type: ignore[assignment]
+        clock.close()

@@ -1,0 +1,104 @@
+"""The stall-free clock: wall time less the main thread's run-queue wait."""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+
+import pytest
+
+from sitl_mock.stall_free_clock import StallFreeClock, stall_free_time
+
+pytestmark = pytest.mark.skipif(
+    not os.path.exists(f"/proc/self/task/{threading.main_thread().native_id}/schedstat"),
+    reason="the kernel keeps no run-queue statistics here",
+)
+
+
+def _real() -> float:
+    """The wall's monotonic clock (the suite runs on a stall-free one)."""
+    return time.clock_gettime(time.CLOCK_MONOTONIC)
+
+
+class _Wall:
+    """A wall clock the test moves by hand."""
+
+    def __init__(self) -> None:
+        self.t = 100.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def test_the_clock_is_the_wall_less_the_wait_and_never_goes_back() -> None:
+    wall = _Wall()
+    clock = StallFreeClock(wall=wall)
+    waits = iter([0, 0, 300_000_000, 300_000_000, 300_000_000])
+    base = clock._wait0
+    clock._read_wait = lambda: base + next(waits)  # type: ignore[method-assign]
+    try:
+        assert clock.monotonic() == 100.0
+        wall.t = 100.5
+        assert clock.monotonic() == 100.5
+        # the loop waited 0.3 s of the last 0.4 s for a CPU: the clock moved 0.1 s
+        wall.t = 100.9
+        assert clock.monotonic() == pytest.approx(100.6)
+        # read from another thread before the wait was counted, the clock ran ahead to 100.6;
+        # once it is counted, it stands still rather than going back
+        wall.t = 100.8
+        assert clock.monotonic() == pytest.approx(100.6)
+        wall.t = 101.0
+        assert clock.monotonic() == pytest.approx(100.7)
+    finally:
+        clock.close()
+
+
+def test_sleeping_and_computing_both_count_as_time() -> None:
+    """Only waiting for a CPU is taken out: a thread that sleeps or computes is on time (a
+    service that blocks its own loop is seen to be late)."""
+    clock = StallFreeClock(wall=_real)
+    try:
+        t0, w0 = clock.monotonic(), _real()
+        time.sleep(0.05)
+        end = _real() + 0.05
+        while _real() < end:
+            pass
+        elapsed, wall = clock.monotonic() - t0, _real() - w0
+        assert wall - elapsed == pytest.approx(clock.waited(), abs=1e-3)
+        assert clock.waited() < wall
+    finally:
+        clock.close()
+
+
+def test_the_wait_is_the_kernels_run_queue_delay() -> None:
+    """A thread kept from a CPU by busy processes accumulates run-queue wait; the clock loses
+    exactly that (the busy processes are this test's own, bounded in time)."""
+    import subprocess
+    import sys
+
+    n = (os.cpu_count() or 1) + 1
+    spin = "import time\nend = time.monotonic() + 1.5\nwhile time.monotonic() < end: pass"
+    procs = [subprocess.Popen([sys.executable, "-c", spin]) for _ in range(n)]
+    clock = StallFreeClock(wall=_real)
+    try:
+        w0, t0 = _real(), clock.monotonic()
+        end = w0 + 0.8
+        while _real() < end:
+            pass
+        lost = (_real() - w0) - (clock.monotonic() - t0)
+        assert lost == pytest.approx(clock.waited(), abs=2e-3)
+        assert lost > 0.05  # n + 1 busy threads on n cores: this one waited
+    finally:
+        clock.close()
+        for p in procs:
+            p.wait(timeout=10)
+
+
+def test_installed_it_is_the_process_monotonic_and_then_restored() -> None:
+    wall = time.monotonic
+    with stall_free_time() as clock:
+        assert clock is not None
+        assert time.monotonic == clock.monotonic
+        assert abs(time.monotonic_ns() * 1e-9 - time.monotonic()) < 0.01
+    assert time.monotonic is wall
