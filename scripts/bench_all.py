@@ -2,7 +2,8 @@
 """``make bench``: every planning method and constraint strategy, side by side, in one process.
 
 Cases: the paper's example 1 (fixed duration) and example 2 (minimum time; the baselines plan
-at the duration ours finds, as they plan at a fixed duration only), and seeded random fleets of
+at the duration ours finds, as they plan at a fixed duration only, and ours is timed at that
+duration too, like for like), and seeded random fleets of
 2 to 500 drones (:func:`random_fleet`). Methods: ours (``qp``) with every constraint strategy,
 and the baselines of ``planner.method`` (``nlp``, ``grid:1``, ``ipopt:1``; ipopt needs the
 ``bench`` extra). Each run is capped (``--cap`` s, "> cap" otherwise, and a method capped on a
@@ -57,6 +58,8 @@ from gcs_bezier.planner.fleet import PlanResult, plan_mission  # noqa: E402
 SIZES = (2, 5, 10, 16, 25, 50, 100, 200, 500)
 STRATEGIES = ("adaptive", "subdivide:8", "subdivide:4", "elevate:4", "hull")
 BASELINES = ("nlp", "grid:1", "ipopt:1")
+#: ours at the duration its minimum-time search found, the duration the baselines plan at
+FIXED_LABEL = "qp adaptive, fixed T"
 CAP = 30.0  # s per run
 SLOW = 3.0  # s: a method whose first run took longer is not run again on that case
 SPACING = 5.0  # m between the cells random starts and goals are drawn from
@@ -275,22 +278,36 @@ def table(rows: list[dict[str, Any]]) -> list[str]:
 
 def targets(rows: list[dict[str, Any]]) -> list[str]:
     """Issue 11's comparison targets on example 2 (``bench_baselines.targets``), ours being
-    ``qp adaptive`` at its minimum time and the baselines at that duration."""
-    named = {"qp adaptive": "qp", "nlp": "nlp", "ipopt:1": "ipopt:1"}
-    picked = [
+    ``qp adaptive`` at its minimum time and the baselines at that duration; then again with
+    ours at that duration too."""
+    return baseline_targets(_ex2_rows(rows, "qp adaptive")) + [
+        "",
+        "The same targets, ours planned at that same fixed duration (like for like: the",
+        "baselines do no minimum-time search):",
+        "",
+        *baseline_targets(_ex2_rows(rows, FIXED_LABEL)),
+    ]
+
+
+def _ex2_rows(rows: list[dict[str, Any]], ours: str) -> list[dict[str, Any]]:
+    """Example 2's rows in ``bench_baselines.targets``' terms, ``ours`` as its ``qp``."""
+    named = {ours: "qp", "nlp": "nlp", "ipopt:1": "ipopt:1"}
+    return [
         {**r, "mission": r["case"], "method": named[r["method"]]}
         for r in rows
         if r["case"] == "paper_ex2_five_drones" and r["method"] in named and "median_ms" in r
     ]
-    return baseline_targets(picked)
 
 
 # ------------------------------------------------------------------------------------ sweep
 
 
-def methods(have_ipopt: bool) -> list[tuple[str, str, str | None]]:
-    """(label, planner.method, constraint strategy) of every method benchmarked."""
+def methods(have_ipopt: bool, min_time: bool) -> list[tuple[str, str, str | None]]:
+    """(label, planner.method, constraint strategy) of every method benchmarked; with
+    ``min_time`` (a ``duration: min`` case), ours at the baselines' fixed duration too."""
     ours = [(f"qp {s}", "qp", s) for s in STRATEGIES]
+    if min_time:
+        ours.append((FIXED_LABEL, "qp", "adaptive"))
     return ours + [(b, b, None) for b in BASELINES if have_ipopt or not b.startswith("ipopt")]
 
 
@@ -308,8 +325,8 @@ def sweep(all_cases: list[Case], cap: float, say: Any) -> tuple[list[dict[str, A
             continue
         duration = _fixed_duration(case)
         plans = []
-        for label, method, strategy in methods(have_ipopt):
-            fixed = None if method == "qp" else duration
+        for label, method, strategy in methods(have_ipopt, duration is not None):
+            fixed = None if label.startswith("qp") and label != FIXED_LABEL else duration
             plans.append((label, with_method(case.mission, method, fixed), strategy))
         runs = {label: Runs() for label, _, _ in plans}
         for _ in range(repeats(case.drones)):

@@ -88,3 +88,20 @@ def test_a_fleet_the_memory_estimate_refuses_is_a_row_not_a_crash(bench, monkeyp
     assert case.mission is None and "too large to plan" in case.refused
     rows, _ = bench.sweep([case], 1.0, lambda s: None)
     assert "**refused**" in bench.table(rows)[2]
+
+
+def test_example_2_is_also_compared_like_for_like_at_the_fixed_duration(bench) -> None:
+    """Ours is timed twice on a minimum-time case: with its search, and at the duration the
+    search found (the baselines' duration); the targets give both ratios."""
+    labels = [label for label, _, _ in bench.methods(False, True)]
+    assert bench.FIXED_LABEL in labels and "qp adaptive" in labels
+    assert bench.FIXED_LABEL not in [label for label, _, _ in bench.methods(False, False)]
+
+    def r(method: str, ms: float) -> dict:
+        return dict(case="paper_ex2_five_drones", method=method, median_ms=ms, cost=1.0,
+                    certified=True)  # fmt: skip
+
+    rows = [r("qp adaptive", 20.0), r(bench.FIXED_LABEL, 10.0), r("nlp", 1000.0)]
+    text = "\n".join(bench.targets(rows))
+    assert "| 50x" in text and "| 100x" in text
+    assert text.index("| 50x") < text.index("like for like") < text.index("| 100x")
