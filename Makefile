@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-large lint bench clean
+.PHONY: demo test lint bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -25,11 +25,6 @@ test: $(STAMP)
 	$(BIN)/ruff check gcs_bezier sitl_mock tests scripts
 	$(BIN)/python -m mypy
 	$(BIN)/python -m pytest -q -n $(JOBS) --dist worksteal
-
-# The flights too heavy for the suite's budget (swap50 on both fitted models), alone: about
-# 4 minutes on a 2-core machine.
-test-large: $(STAMP)
-	$(BIN)/python -m pytest -q -m large
 
 # Every method and constraint strategy on the paper's examples and random fleets of 2 to 500
 # drones, in one process: writes its section of docs/benchmarks.md and the pictures in

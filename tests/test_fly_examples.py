@@ -12,10 +12,10 @@ The two small examples start from a grid of vehicles on the ground, so their fli
 the transition to the mission's start states; the swaps start from vehicles spawned below
 their start positions (swap50's upper layer 3 m inwards of the lower one, which is right
 below it), so that their flights are the mission, not a long transition. swap50 puts 50 mock
-vehicles and the service in one process: it is flown at half real time (both models;
-PX4 at 0.75x strayed 0.61 m, past e, on a quiet machine), where one core keeps up, alone: it is
-marked ``large`` and flown by ``make test-large``, not by ``make test`` (its two flights take
-nearly 4 min of a core, and beside another test process they fall behind)."""
+vehicles and the service in one process, in real time: about 0.7 of a core per flight (before
+the suite's stall-free clock, tests/conftest.py, it was flown at half real time outside the
+suite: beside another test process the ground fell behind and held at 0.61-0.64 m off its
+plan)."""
 
 from __future__ import annotations
 
@@ -46,8 +46,8 @@ SPEED_BY_SIZE = {
     ("paper_ex1_two_drones", "px4"): 1.0,
     ("paper_ex1_two_drones", "ardupilot"): 1.0,
     ("swap16", "ardupilot"): 1.0,  # at 2x beside another test process: held, 0.73 m off
-    ("swap50", "px4"): 0.5,
-    ("swap50", "ardupilot"): 0.5,
+    ("swap50", "px4"): 1.0,  # 50 vehicles and the service on one core
+    ("swap50", "ardupilot"): 1.0,
 }
 SPAWN_AT_START = ("swap16", "swap50")
 PULL_IN = 3.0  # m a vehicle is spawned inwards of one already below its start position
@@ -112,7 +112,7 @@ def _assert_clear(service: FlightService, fleet: MockFleet, rows: list[Any]) -> 
         "paper_ex1_two_drones",
         "paper_ex2_five_drones",
         "swap16",
-        pytest.param("swap50", marks=pytest.mark.large),
+        "swap50",
     ],
 )
 def test_example_flown_in_wind_on_the_fitted_model(example: str, flavor: str) -> None:
