@@ -404,12 +404,8 @@ def test_bench_forwards_arguments(
 def test_bench_help_reaches_bench(capsys: pytest.CaptureFixture[str]) -> None:
     from gcs_bezier import bench
 
-    try:
+    with pytest.raises(SystemExit):
         bench.main(["--help"])
-    except NotImplementedError:
-        pytest.skip("gcs_bezier.bench.main is not written yet")
-    except SystemExit:
-        pass
     capsys.readouterr()
     code, out, _ = run(capsys, "bench", "--help")
     assert code == 0
