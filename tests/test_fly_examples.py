@@ -45,7 +45,6 @@ SPEED_BY_SIZE = {
     # has no setpoint lead, but beside two busy processes at 2x its replan came too late too
     ("paper_ex1_two_drones", "px4"): 1.0,
     ("paper_ex1_two_drones", "ardupilot"): 1.0,
-    ("swap16", "ardupilot"): 1.0,  # at 2x beside another test process: held, 0.73 m off
     ("swap50", "px4"): 1.0,  # 50 vehicles and the service on one core
     ("swap50", "ardupilot"): 1.0,
 }

@@ -27,7 +27,9 @@ def breakpoints(trajs: list[Trajectory], t_end: float) -> np.ndarray:
     for tr in trajs:
         for s in tr.segments:
             ts.extend((s.t0, s.t1))
-    raw = np.unique(np.clip(np.asarray(ts, dtype=float), 0.0, t_end))
+    # sorted, not np.unique: the merge below drops the repeats, and np.unique imports numpy.ma
+    # (6 ms of a small mission's start-up)
+    raw = np.sort(np.clip(np.asarray(ts, dtype=float), 0.0, t_end))
     eps = TIME_TOL * max(1.0, t_end)
     keep = [raw[0]]
     for t in raw[1:]:
