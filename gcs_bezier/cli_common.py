@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import math
 import os
-import secrets
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -87,7 +86,7 @@ def write_atomically(path: Path, write: Callable[[Path], Any]) -> None:
     """``write(tmp_path)`` then rename over ``path``: a reader never sees half a file, and a
     failure leaves an existing ``path`` untouched. The temporary file keeps the extension (the
     plot format follows it) and is created by ``write`` with the usual permissions."""
-    tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}-{secrets.token_hex(4)}{path.suffix}")
+    tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}-{os.urandom(4).hex()}{path.suffix}")
     try:
         write(tmp)
         os.replace(tmp, path)
