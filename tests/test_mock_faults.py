@@ -56,9 +56,13 @@ def test_outgoing_loss_halves_heartbeats() -> None:
         faults = {"sysid": {1: {"loss_out": 0.5}}}
         async with MockFleet(2, speed_factor=20, base_port=port, faults=faults, **FAST) as fleet:
             async with Gcs(fleet, 0) as lossy, Gcs(fleet, 1) as clean:
+                t0 = fleet.now()
                 await fleet.sleep(40.0)
-            n_lossy, n_clean = len(heartbeats(lossy)), len(heartbeats(clean))
-            assert 37 <= n_clean <= 42
+                t1 = fleet.now()
+            # heartbeats (1 Hz) received within the sim window slept, not around it: opening
+            # and closing the two links takes wall time that a busy machine stretches
+            n_lossy, n_clean = (len(heartbeats(g, t0, t1)) for g in (lossy, clean))
+            assert t1 - t0 - 3 <= n_clean <= t1 - t0 + 1, (n_clean, t1 - t0)
             assert 0.2 * n_clean <= n_lossy <= 0.8 * n_clean, (n_lossy, n_clean)
             s = fleet.stats(0)
             attempts = s["dropped_out"] + s["tx_msgs"]
