@@ -17,10 +17,12 @@ demo: $(STAMP)
 	$(BIN)/gcs-bezier demo
 
 # pytest exits 5 when it collected no test: treat that as a failure, like any other non-zero.
-# Two pytest workers (one on a single core): the flight tests wait on sim time, so the suite
-# takes about two thirds of the time it takes in one process; a worker that runs out of tests
-# takes some of the other's (worksteal), so that no long flight is left to run alone at the end.
-JOBS ?= $(shell $(PYTHON) -c "import os; print(min(2, os.cpu_count() or 1))")
+# Three pytest workers on a 2-core machine (one more than the cores, at most three): the flight
+# tests mostly wait on sim time (with two workers the suite used about 40% of both cores),
+# and the suite's stall-free clock (sitl_mock/stall_free_clock.py) makes a flight that waits for
+# a CPU slow down rather than stray. A worker that runs out of tests takes some of another's
+# (worksteal), so that no long flight is left to run alone at the end.
+JOBS ?= $(shell $(PYTHON) -c "import os; print(min(3, (os.cpu_count() or 1) + 1))")
 test: $(STAMP)
 	$(BIN)/ruff check gcs_bezier sitl_mock tests scripts
 	$(BIN)/python -m mypy
