@@ -302,13 +302,15 @@ def _ex2_rows(rows: list[dict[str, Any]], ours: str) -> list[dict[str, Any]]:
 # ------------------------------------------------------------------------------------ sweep
 
 
-def methods(have_ipopt: bool, min_time: bool) -> list[tuple[str, str, str | None]]:
-    """(label, planner.method, constraint strategy) of every method benchmarked; with
-    ``min_time`` (a ``duration: min`` case), ours at the baselines' fixed duration too."""
-    ours = [(f"qp {s}", "qp", s) for s in STRATEGIES]
+def methods(have_ipopt: bool, min_time: bool) -> list[tuple[str, str, str | None, bool]]:
+    """(label, planner.method, constraint strategy, at the fixed duration) of every method
+    benchmarked: ours at the mission's duration, the baselines at the fixed one; with
+    ``min_time`` (a ``duration: min`` case), ours at the fixed duration too."""
+    ours = [(f"qp {s}", "qp", s, False) for s in STRATEGIES]
     if min_time:
-        ours.append((FIXED_LABEL, "qp", "adaptive"))
-    return ours + [(b, b, None) for b in BASELINES if have_ipopt or not b.startswith("ipopt")]
+        ours.append((FIXED_LABEL, "qp", "adaptive", True))
+    baselines = [b for b in BASELINES if have_ipopt or not b.startswith("ipopt")]
+    return ours + [(b, b, None, True) for b in baselines]
 
 
 def sweep(all_cases: list[Case], cap: float, say: Any) -> tuple[list[dict[str, Any]], dict]:
@@ -325,8 +327,8 @@ def sweep(all_cases: list[Case], cap: float, say: Any) -> tuple[list[dict[str, A
             continue
         duration = _fixed_duration(case)
         plans = []
-        for label, method, strategy in methods(have_ipopt, duration is not None):
-            fixed = None if label.startswith("qp") and label != FIXED_LABEL else duration
+        for label, method, strategy, at_fixed in methods(have_ipopt, duration is not None):
+            fixed = duration if at_fixed else None
             plans.append((label, with_method(case.mission, method, fixed), strategy))
         runs = {label: Runs() for label, _, _ in plans}
         for _ in range(repeats(case.drones)):

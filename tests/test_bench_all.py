@@ -93,9 +93,9 @@ def test_a_fleet_the_memory_estimate_refuses_is_a_row_not_a_crash(bench, monkeyp
 def test_example_2_is_also_compared_like_for_like_at_the_fixed_duration(bench) -> None:
     """Ours is timed twice on a minimum-time case: with its search, and at the duration the
     search found (the baselines' duration); the targets give both ratios."""
-    labels = [label for label, _, _ in bench.methods(False, True)]
-    assert bench.FIXED_LABEL in labels and "qp adaptive" in labels
-    assert bench.FIXED_LABEL not in [label for label, _, _ in bench.methods(False, False)]
+    fixed = {label: at_fixed for label, _, _, at_fixed in bench.methods(False, True)}
+    assert fixed[bench.FIXED_LABEL] and not fixed["qp adaptive"] and fixed["nlp"]
+    assert bench.FIXED_LABEL not in [label for label, *_ in bench.methods(False, False)]
 
     def r(method: str, ms: float) -> dict:
         return dict(case="paper_ex2_five_drones", method=method, median_ms=ms, cost=1.0,

@@ -36,8 +36,8 @@ from sitl_mock import MockFleet, free_port_block, min_separation
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 WIND = {"steady": (1.5, -1.0, 0.0), "gust_sigma": 0.5}  # m/s: a light breeze, gusty
 SPEED = 2.0  # slower than the other flight tests: e is 0.6 m, not their 1.0 m
-#: sim s per wall s where 2 is too fast for one core, or for a replan window (the ArduCopter
-#: model and its TCP links cost more than PX4's)
+#: sim s per wall s where 2 is too fast for one core (50 vehicles and the service), or for a
+#: replan window
 SPEED_BY_SIZE = {
     # real time, as the paper flies it: walker2 leaves a window of about 0.9 s (7.75 s on,
     # every replan is uncertified), and at 2x a loaded machine's replan lead filled it (PX4,
@@ -45,7 +45,7 @@ SPEED_BY_SIZE = {
     # has no setpoint lead, but beside two busy processes at 2x its replan came too late too
     ("paper_ex1_two_drones", "px4"): 1.0,
     ("paper_ex1_two_drones", "ardupilot"): 1.0,
-    ("swap50", "px4"): 1.0,  # 50 vehicles and the service on one core
+    ("swap50", "px4"): 1.0,
     ("swap50", "ardupilot"): 1.0,
 }
 SPAWN_AT_START = ("swap16", "swap50")
