@@ -15,7 +15,6 @@ import os
 import sys
 import textwrap
 from collections.abc import Sequence
-from importlib import metadata
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -88,10 +87,23 @@ def _wrapped(text: str) -> str:
 
 
 def _version() -> str:
+    from importlib import metadata  # only for --version: a tenth of every command's start-up
+
     try:
         return metadata.version("gcs-bezier")
     except metadata.PackageNotFoundError:  # running from a source tree that is not installed
         return "unknown"
+
+
+class _VersionAction(argparse.Action):
+    """``--version``, with the version looked up only when asked for."""
+
+    def __init__(self, option_strings: list[str], dest: str = argparse.SUPPRESS, **kw: Any):
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kw)
+
+    def __call__(self, parser: argparse.ArgumentParser, *args: Any) -> None:
+        sys.stdout.write(f"{parser.prog} {_version()}\n")  # as argparse's own, on stdout
+        parser.exit()
 
 
 # ---------------------------------------------------------------------------------------------
@@ -121,7 +133,7 @@ def build_parser() -> argparse.ArgumentParser:
         ),
         epilog=exit_status_text(),
     )
-    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
+    parser.add_argument("--version", action=_VersionAction, help="show the version and exit")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     _add_plan_parser(sub)
@@ -401,6 +413,12 @@ def _add_fly_policy_args(f: argparse.ArgumentParser) -> None:
         "on, or land the fleet (" + policy % "hold" + ")",
     )
     f.add_argument(
+        "--on-link-loss",
+        choices=("hold", "replan"),
+        help="a drone lost in flight: the others hold, or fly on replanned around where its "
+        "failsafe can take it (" + policy % "hold" + ")",
+    )
+    f.add_argument(
         "--takeoff-altitude",
         type=_positive_float,
         metavar="M",
@@ -589,6 +607,7 @@ def _flight_config(
         on_arrival=args.on_arrival,
         on_abort=args.on_abort,
         on_link_return=args.on_link_return,
+        on_link_loss=args.on_link_loss,
         takeoff_altitude=args.takeoff_altitude,
         rate_hz=args.stream_rate,
         max_tracking_error=args.max_tracking_error,
