@@ -58,27 +58,58 @@ class BoundRows:
         return np.einsum("gkf,gf->gk", self.coef, zz[self.drone, self.axis]).ravel()
 
 
-class RowSet:
-    """All candidate rows of an iterate: separation rows, bound rows (geofence, velocity,
-    acceleration), and ``slack >= 0``."""
+DENSE_BLOCK = 200_000  # entries up to which a block of rows is written out as a matrix
 
-    def __init__(
-        self, sep: SeparationRows, bounds: list[BoundRows], n_drones: int, dims: int, nz: int
-    ):
-        self.sep = sep
+
+class BoundBlock:
+    """The bound rows of every bounded order (geofence, velocity, acceleration) as one block.
+
+    They do not change between SCP iterates at one duration until a bound piece is refined, so
+    the planner keeps the block across iterations: its bounds in one array and, when small,
+    its rows written out once as a matrix over ``z`` (the small fleets' hot path)."""
+
+    def __init__(self, bounds: list[BoundRows], n_drones: int, dims: int, nz: int):
         self.bounds = bounds
         self.shape = (n_drones, dims, nz)
-        self.n_cols = n_drones * dims * nz + 1
-        self.lower = np.concatenate([sep.rhs.ravel()] + [b.lower.ravel() for b in bounds] + [[0.0]])
-        self.upper = np.concatenate(
-            [np.full(sep.size, np.inf)] + [b.upper.ravel() for b in bounds] + [[np.inf]]
-        )
+        self.size = sum(b.size for b in bounds)
+        self.lower = np.concatenate([b.lower.ravel() for b in bounds] + [np.zeros(0)])
+        self.upper = np.concatenate([b.upper.ravel() for b in bounds] + [np.zeros(0)])
+        self._matrix: np.ndarray | None = None
+
+    def matrix(self) -> np.ndarray:
+        """Every row over ``z`` (``(size, N d nz)``), written once when first asked for."""
+        if self._matrix is None:
+            n_d, d, nz = self.shape
+            out = np.zeros((self.size, n_d * d * nz))
+            offset = 0
+            for b in self.bounds:
+                g = np.repeat(np.arange(len(b.drone)), b.coef.shape[1])
+                cols = ((b.drone[g] * d + b.axis[g]) * nz)[:, None] + np.arange(nz)
+                out[offset + np.arange(b.size)[:, None], cols] = b.coef.reshape(-1, nz)
+                offset += b.size
+            self._matrix = out
+        return self._matrix
+
+    def values(self, zz: np.ndarray) -> np.ndarray:
+        return np.concatenate([b.values(zz) for b in self.bounds] + [np.zeros(0)])
+
+
+class RowSet:
+    """All candidate rows of an iterate: separation rows, bound rows (geofence, velocity,
+    acceleration; a :class:`BoundBlock`), and ``slack >= 0``."""
+
+    def __init__(self, sep: SeparationRows, block: BoundBlock):
+        self.sep = sep
+        self.block = block
+        self.bounds = block.bounds
+        self.shape = block.shape
+        self.n_cols = int(np.prod(self.shape)) + 1
+        self.lower = np.concatenate([sep.rhs.ravel(), block.lower, [0.0]])
+        self.upper = np.concatenate([np.full(sep.size, np.inf), block.upper, [np.inf]])
 
     def values(self, x: np.ndarray) -> np.ndarray:
         zz = x[:-1].reshape(self.shape)
-        return np.concatenate(
-            [self.sep.values(zz, x[-1])] + [b.values(zz) for b in self.bounds] + [[x[-1]]]
-        )
+        return np.concatenate([self.sep.values(zz, x[-1]), self.block.values(zz), x[-1:]])
 
     def margins(self, x: np.ndarray) -> np.ndarray:
         """Signed distance of ``x`` inside each row's feasible side (negative: violated)."""
@@ -150,15 +181,19 @@ class RowSet:
             out[r[pair][:, None], (self.sep.b[g][pair] * d * nz)[:, None] + block] = -vals[pair]
             out[r, -1] = 1.0 / self.sep.norm[g, k]
         offset = self.sep.size
-        for b in self.bounds:
-            kb = b.coef.shape[1]
-            m = (idx >= offset) & (idx < offset + b.size)
-            r = np.flatnonzero(m)
-            if len(r):
-                g, k = np.divmod(idx[r] - offset, kb)
-                cols = ((b.drone[g] * d + b.axis[g]) * nz)[:, None] + np.arange(nz)
-                out[r[:, None], cols] = b.coef[g, k]
-            offset += b.size
+        size = self.block.size
+        if len(idx) == len(self.lower) and size * self.n_cols <= DENSE_BLOCK:
+            out[offset : offset + size, :-1] = self.block.matrix()  # every row: as written
+        else:
+            for b in self.bounds:
+                kb = b.coef.shape[1]
+                r = np.flatnonzero((idx >= offset) & (idx < offset + b.size))
+                if len(r):
+                    g, k = np.divmod(idx[r] - offset, kb)
+                    cols = ((b.drone[g] * d + b.axis[g]) * nz)[:, None] + np.arange(nz)
+                    out[r[:, None], cols] = b.coef[g, k]
+                offset += b.size
+        offset = self.sep.size + size
         out[idx == offset, -1] = 1.0
         return out, self.lower[idx], self.upper[idx]
 

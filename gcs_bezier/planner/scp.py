@@ -43,7 +43,7 @@ from .directions import (
     support,
 )
 from .pieces import PieceLibrary
-from .rows import BoundRows, RowSet, SeparationRows
+from .rows import BoundBlock, BoundRows, RowSet, SeparationRows
 from .screening import close_segment_pairs, pair_index, segment_boxes
 
 INF = np.inf
@@ -234,6 +234,9 @@ class FleetQP:
             for o, lib in self.bound_libs.items()
         }
         self._mid_weights = bezier.bernstein(p.position_lib.rows - 1, 0.5)
+        self._bound_version = 0  # counts changes of bound_items (the bound block's key)
+        self._bound_key: tuple | None = None
+        self._bound_cache: BoundBlock
         self.sep_ps = np.einsum("pkl,slf->pskf", p.position_lib.matrices, p.basis.S)
 
     # ----------------------------------------------------------------- geometry of an iterate
@@ -493,6 +496,7 @@ class FleetQP:
                 changed = True
                 dp, di, da, ds = lib.split(dp, refine, di, da, ds)
                 self.bound_items[order] = [di, da, ds, dp]
+                self._bound_version += 1
         return changed
 
     def _refine_all(self) -> bool:
@@ -509,12 +513,13 @@ class FleetQP:
             dp2, di, da, ds = lib.split(dp, np.ones(len(dp), dtype=bool), di, da, ds)
             changed |= len(dp2) != len(dp)
             self.bound_items[order] = [di, da, ds, dp2]
+            self._bound_version += 1
         return changed
 
     # ----------------------------------------------------------------- QP assembly
     def _rows(self, duration: float, with_bounds: bool) -> RowSet:
         """All candidate rows for the current items, directions and duration."""
-        p, it = self.p, self.items
+        it = self.items
         grp = it.base_group(it.item_base)
         seg = it.base_seg(it.item_base)
         pair = it.group_kind[grp] == 0
@@ -538,6 +543,15 @@ class FleetQP:
             norm,
             (self._required(grp)[:, None] - const) / norm,
         )
+        return RowSet(sep, self._bound_block(duration, with_bounds))
+
+    def _bound_block(self, duration: float, with_bounds: bool) -> BoundBlock:
+        """The bound rows of the current bound pieces at ``duration`` (kept until either
+        changes: they do not depend on the iterate)."""
+        key = (duration, with_bounds, self._bound_version)
+        if self._bound_key == key:
+            return self._bound_cache
+        p = self.p
         bounds = []
         b_h = self.boundary(duration)
         active = self.bound_orders(with_bounds)
@@ -553,7 +567,9 @@ class FleetQP:
                 lo = np.full(bnorm.shape, -INF)
                 up = np.full(bnorm.shape, INF)
             bounds.append(BoundRows(di, da, mat / bnorm[:, :, None], lo, up, order))
-        return RowSet(sep, bounds, p.n_drones, p.dims, self.n_z)
+        self._bound_key = key
+        self._bound_cache = BoundBlock(bounds, p.n_drones, p.dims, self.n_z)
+        return self._bound_cache
 
     def backend(self) -> str:
         """The QP solver of this fleet: ``auto`` is DAQP up to ``DENSE_LIMIT`` columns, PIQP
