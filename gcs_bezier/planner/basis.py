@@ -14,6 +14,7 @@ when the minimum-time search changes ``T``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,13 +42,25 @@ class Basis:
 
     def control_points(self, z: np.ndarray, b_h: np.ndarray) -> np.ndarray:
         """Control points ``(..., M, n + 1, d)`` from ``z (..., d, nz)`` and ``b_h (..., d, 6)``."""
-        return self.constant_points(b_h) + np.moveaxis(
-            np.tensordot(z, self.S, axes=([-1], [2])), -3, -1
-        )
+        return self.constant_points(b_h) + self.free_points(z)
+
+    def free_points(self, z: np.ndarray) -> np.ndarray:
+        """The ``S z`` part alone, ``(..., M, n + 1, d)``."""
+        return _apply(self.S, z)
 
     def constant_points(self, b_h: np.ndarray) -> np.ndarray:
         """The ``F b_h`` part alone, ``(..., M, n + 1, d)``."""
-        return np.moveaxis(np.tensordot(b_h, self.F, axes=([-1], [2])), -3, -1)
+        return _apply(self.F, b_h)
+
+
+def _apply(mat: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``mat (M, K, f)`` applied to ``v (..., d, f)``: ``(..., M, K, d)``, as one matrix product
+    (``np.tensordot``'s own, without its axis bookkeeping, which costs more on the small
+    arrays of an SCP iteration)."""
+    m, k, f = mat.shape
+    flat = v.reshape(math.prod(v.shape[:-1]), f) @ mat.transpose(2, 0, 1).reshape(f, m * k)
+    nb = v.ndim - 2  # batch axes before d
+    return flat.reshape(*v.shape[:-1], m, k).transpose(*range(nb), nb + 1, nb + 2, nb)
 
 
 def fit_free_points(

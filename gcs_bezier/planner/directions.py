@@ -12,8 +12,8 @@ import numpy as np
 
 
 def _unit(v: np.ndarray, eps: float = 1e-12) -> tuple[np.ndarray, np.ndarray]:
-    norm = np.linalg.norm(v, axis=-1, keepdims=True)
-    return v / np.maximum(norm, eps), norm[..., 0]
+    norm = np.sqrt(np.add.reduce(v * v, axis=-1))  # np.linalg.norm's sum, without its checks
+    return v / np.maximum(norm, eps)[..., None], norm
 
 
 def _perpendicular(line: np.ndarray) -> np.ndarray:
@@ -90,14 +90,15 @@ def min_norm_directions(points: np.ndarray, iterations: int = 4) -> np.ndarray:
     it is found by a few vectorized Frank-Wolfe steps with exact line search, started at the
     closest control point.
     """
-    g_idx = np.arange(points.shape[0])
-    x = points[g_idx, np.argmin((points * points).sum(axis=2), axis=1)]
+    # ufunc reductions rather than np.sum, np.argmin and np.clip: the same arithmetic without
+    # their Python wrappers, which cost more than the arithmetic on these small arrays
+    add, g_idx = np.add.reduce, np.arange(points.shape[0])
+    x = points[g_idx, add(points * points, axis=2).argmin(axis=1)]
     for _ in range(iterations):
-        s = points[g_idx, np.argmin(np.matmul(points, x[:, :, None])[:, :, 0], axis=1)]
+        s = points[g_idx, np.matmul(points, x[:, :, None])[:, :, 0].argmin(axis=1)]
         dx = s - x
-        den = (dx * dx).sum(axis=1)
-        step = np.clip(-(x * dx).sum(axis=1) / np.maximum(den, 1e-18), 0.0, 1.0)
-        x = x + step[:, None] * dx
+        step = -add(x * dx, axis=1) / np.maximum(add(dx * dx, axis=1), 1e-18)
+        x = x + np.minimum(np.maximum(step, 0.0), 1.0)[:, None] * dx
     return _unit(x)[0]
 
 
@@ -111,6 +112,6 @@ def best_directions(points: np.ndarray, previous: np.ndarray) -> np.ndarray:
     that satisfied its constraints still satisfies the next ones (the SCP stays monotone)."""
     fresh = min_norm_directions(points)
     # a piece whose hull holds the origin has no separating direction: keep the old one
-    degenerate = np.linalg.norm(fresh, axis=1) < 0.5
+    degenerate = np.add.reduce(fresh * fresh, axis=1) < 0.25
     keep = degenerate | (support(points, previous) >= support(points, fresh))
     return np.where(keep[:, None], previous, fresh)

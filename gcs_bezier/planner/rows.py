@@ -8,6 +8,7 @@ space, from that iterate to the row's hyperplane; that is what ``select`` compar
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -59,6 +60,7 @@ class BoundRows:
 
 
 DENSE_BLOCK = 200_000  # entries up to which a block of rows is written out as a matrix
+MATRIX_VALUES = 20_000  # entries up to which row values come from that matrix
 
 
 class BoundBlock:
@@ -91,6 +93,8 @@ class BoundBlock:
         return self._matrix
 
     def values(self, zz: np.ndarray) -> np.ndarray:
+        if self._matrix is not None and self._matrix.size <= MATRIX_VALUES:
+            return self._matrix @ zz.ravel()  # one product beats a call per order here
         return np.concatenate([b.values(zz) for b in self.bounds] + [np.zeros(0)])
 
 
@@ -103,7 +107,7 @@ class RowSet:
         self.block = block
         self.bounds = block.bounds
         self.shape = block.shape
-        self.n_cols = int(np.prod(self.shape)) + 1
+        self.n_cols = math.prod(self.shape) + 1
         self.lower = np.concatenate([sep.rhs.ravel(), block.lower, [0.0]])
         self.upper = np.concatenate([np.full(sep.size, np.inf), block.upper, [np.inf]])
 

@@ -148,6 +148,9 @@ class _Items:
         self.group_a, self.group_b, self.group_kind = ga, gb, gk
         self.group_body = np.where(gk == 1, n_d + gb, gb)  # obstacles come after the drones
         self.group_mask = np.ones((len(ga), p.dims))
+        self.required = np.full(len(ga), p.safety_distance)  # see FleetQP._required
+        self.required[gk == 1] = p.obstacle_radius[gb[gk == 1]]
+        self.required += p.margin
         if n_o:
             self.group_mask[gk == 1] = p.obstacle_mask[gb[gk == 1]]
         self.size = len(ga) * self.segments * len(self.pieces)  # base items in all
@@ -254,7 +257,7 @@ class FleetQP:
         self.boundary(duration)
         p = self.p
         zz = z[: self.n_cols].reshape(p.n_drones, p.dims, self.n_z)
-        return self._cps0 + np.moveaxis(np.tensordot(zz, p.basis.S, axes=([-1], [2])), -3, -1)
+        return self._cps0 + p.basis.free_points(zz)
 
     def relative_points(
         self,
@@ -352,11 +355,9 @@ class FleetQP:
             it.direction[obst[~through]] = dirs[~through]
 
     def _required(self, group: np.ndarray) -> np.ndarray:
-        it, p = self.items, self.p
-        req = np.full(group.shape, p.safety_distance)
-        obst = it.group_kind[group] == 1
-        req[obst] = p.obstacle_radius[it.group_b[group[obst]]]
-        return req + p.margin
+        """The planned clearance of each group: R between drones, the radius for an obstacle,
+        plus the margin."""
+        return self.items.required[group]
 
     def _near(self, rel: np.ndarray, group: np.ndarray) -> np.ndarray:
         lo, hi = rel.min(axis=1), rel.max(axis=1)
