@@ -218,6 +218,29 @@ def test_start_inside_an_obstacle_is_reported():
     assert not result.certified and "rock" in result.reason
 
 
+def test_goal_inside_a_cylinder_is_reported_and_a_moving_obstacle_there_is_not():
+    m = _mission(
+        [
+            {"id": "a", "start": {"position": [0, 0, -5]}, "goal": {"position": [10, 0, -5]}},
+            {"id": "b", "start": {"position": [0, 6, -5]}, "goal": {"position": [10, 6, -5]}},
+        ],
+        obstacles=[  # the ball sits on a's goal at t = 0 but moves: where it is at T counts
+            {
+                "id": "ball",
+                "type": "sphere",
+                "center": [10, 0, -5],
+                "radius": 1.0,
+                "velocity": [0, -1, 0],
+            },
+            {"id": "tower", "type": "cylinder", "center": [10.5, 6], "radius": 1.0},
+        ],
+    )
+    result = plan_mission(m)
+    assert not result.certified and result.plan is None
+    assert result.reason.startswith("drone b: its goal position is inside obstacle tower")
+    assert "0.500 m from its centre" in result.reason
+
+
 def test_too_short_a_duration_is_reported_not_planned():
     m = _mission(
         [{"id": "a", "start": {"position": [0, 0, -5]}, "goal": {"position": [30, 0, -5]}}],

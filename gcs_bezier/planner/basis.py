@@ -16,13 +16,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cache
 
 import numpy as np
 
 from .. import bezier
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # compared and hashed as itself: make_basis caches them
 class Basis:
     degree: int
     segments: int
@@ -81,8 +82,9 @@ def fit_free_points(
     return z.T.reshape(points.shape[0], points.shape[2], basis.nz)
 
 
+@cache
 def make_basis(degree: int, segments: int) -> Basis:
-    """Build ``S`` and ``F`` for degree ``n >= 5`` and ``M >= 1`` segments."""
+    """Build ``S`` and ``F`` for degree ``n >= 5`` and ``M >= 1`` segments (cached, read-only)."""
     n, m = degree, segments
     if n < 5:
         raise ValueError("degree must be >= 5 for position, velocity and acceleration conditions")
@@ -108,7 +110,12 @@ def make_basis(degree: int, segments: int) -> Basis:
     e[m - 1, n - 1, [pf, vf]] = [1.0, -c1]
     e[m - 1, n - 2, [pf, vf, af]] = [1.0, -2 * c1, c2]
     assert k == nz
-    return Basis(n, m, e[:, :, :nz].copy(), e[:, :, nz:].copy())
+    return Basis(n, m, _readonly(e[:, :, :nz].copy()), _readonly(e[:, :, nz:].copy()))
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
 
 
 def cost_matrices(basis: Basis, k: int) -> tuple[np.ndarray, np.ndarray]:

@@ -12,6 +12,7 @@ argument) the plan is made and checked for ``budget.budgeted(mission, e)``: sepa
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -20,7 +21,7 @@ import numpy as np
 from ..boxes import close_box_pairs
 from ..budget import budget_record, budgeted
 from ..checker import CheckReport, check_plan
-from ..mission import Mission, MissionError, parse_constraints
+from ..mission import Mission, MissionError, Obstacle, parse_constraints
 from ..plan import BezierSegment, Certified, Plan, Trajectory
 from .basis import make_basis
 from .pieces import make_library
@@ -149,6 +150,25 @@ def _closest_pair_within(pos: np.ndarray, r: float) -> tuple[int, int, float] | 
     return None
 
 
+def _first_inside(
+    pos: np.ndarray, obstacles: Sequence[Obstacle], moving: bool
+) -> tuple[int, Obstacle, float] | None:
+    """The first drone (in order, then the first obstacle) whose position ``pos[i]`` is inside
+    an obstacle's radius about its centre at t = 0, with that distance; ``moving``: moving
+    obstacles count too (at the goal, where one is depends on T: they do not)."""
+    dist = np.full((len(pos), len(obstacles)), np.inf)
+    radius = np.array([ob.radius for ob in obstacles], dtype=float)
+    for k, ob in enumerate(obstacles):
+        if moving or not any(v != 0 for v in ob.velocity):
+            c = np.asarray(ob.center, dtype=float)  # a cylinder's: its horizontal axes only
+            dist[:, k] = np.linalg.norm(pos[:, : len(c)] - c, axis=1)
+    hits = np.argwhere(dist < radius)
+    if not len(hits):
+        return None
+    i, k = hits[0]
+    return int(i), obstacles[k], float(dist[i, k])
+
+
 def _precheck(mission: Mission, cert: Certified | None = None) -> tuple[str, list[str]] | None:
     """Geometric impossibilities that no trajectory can fix, with what would help.
 
@@ -172,24 +192,19 @@ def _precheck(mission: Mission, cert: Certified | None = None) -> tuple[str, lis
                 f"{dist:.3f} m apart, less than {need}",
                 [f"move the {which} positions at least {r} m apart, or lower {lower}"],
             )
-        for dr, p in zip(mission.drones, pos, strict=True):
-            t = 0.0 if which == "start" else None
-            for ob in mission.obstacles:
-                if t is None and np.any(np.asarray(ob.velocity) != 0):
-                    continue  # where a moving obstacle is at the goal time depends on T
-                c = np.asarray(ob.center_at(0.0), dtype=float)
-                q = p[: len(c)] if ob.type == "cylinder" else p
-                dist = float(np.linalg.norm(q[: len(c)] - c))
-                if dist < ob.radius:
-                    return (
-                        f"drone {dr.id}: its {which} position is inside obstacle {ob.id} "
-                        f"({dist:.3f} m from its centre, keep-out radius {ob.radius} m"
-                        + (f" = radius + e, e = {e:g} m)" if e > 0 else ")"),
-                        [
-                            f"move the {which} of {dr.id} out of {ob.id}"
-                            + (" or lower limits.tracking_tolerance" if e > 0 else "")
-                        ],
-                    )
+        inside = _first_inside(pos, mission.obstacles, moving=which == "start")
+        if inside is not None:
+            i, ob, dist = inside
+            dr = mission.drones[i]
+            return (
+                f"drone {dr.id}: its {which} position is inside obstacle {ob.id} "
+                f"({dist:.3f} m from its centre, keep-out radius {ob.radius} m"
+                + (f" = radius + e, e = {e:g} m)" if e > 0 else ")"),
+                [
+                    f"move the {which} of {dr.id} out of {ob.id}"
+                    + (" or lower limits.tracking_tolerance" if e > 0 else "")
+                ],
+            )
     fence = mission.geofence
     if fence is not None:  # the mission checks this too, but a model can be changed after
         for dr in mission.drones:

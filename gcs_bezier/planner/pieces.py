@@ -14,13 +14,14 @@ points to ``K`` points whose convex hull contains that part of the curve:
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cache
 
 import numpy as np
 
 from .. import bezier
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # compared and hashed as itself: make_library caches them
 class PieceLibrary:
     matrices: np.ndarray  # (P, K, n + 1)
     intervals: np.ndarray  # (P, 2) local parameter interval of each piece
@@ -50,10 +51,21 @@ class PieceLibrary:
         return tuple(out)
 
 
+@cache
 def make_library(
     degree: int, kind: str, param: int, start_level: int, max_level: int
 ) -> PieceLibrary:
-    """Piece library for curves of ``degree`` under a constraint strategy."""
+    """Piece library for curves of ``degree`` under a constraint strategy (cached: its arrays
+    are read-only)."""
+    lib = _build_library(degree, kind, param, start_level, max_level)
+    for a in (lib.matrices, lib.intervals, lib.initial, *lib.leaves.values()):
+        a.setflags(write=False)
+    return lib
+
+
+def _build_library(
+    degree: int, kind: str, param: int, start_level: int, max_level: int
+) -> PieceLibrary:
     n = degree
     if kind == "hull":
         return PieceLibrary(np.eye(n + 1)[None], np.array([[0.0, 1.0]]), np.array([0]))

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Any
 
 import daqp
@@ -223,24 +224,15 @@ class FleetQP:
                 indexing="ij",
             )
             self.bound_items[order] = [a.ravel() for a in (d_i, d_a, d_s, d_p)]
-        # order 0: the derivative matrix is the identity (the position's own control points)
-        dm = {o: bezier.derivative_matrix(p.basis.degree, o) for o in self.bound_libs}
-        self.bound_pd = {  # (P, K, n + 1): piece @ derivative
-            o: np.matmul(lib.matrices, dm[o]) for o, lib in self.bound_libs.items()
-        }
-        self.bound_ps = {  # (P, S, K, nz): piece @ derivative @ S per segment
-            o: np.einsum("pkl,lm,smf->pskf", lib.matrices, dm[o], p.basis.S)
-            for o, lib in self.bound_libs.items()
-        }
-        self.bound_pf = {
-            o: np.einsum("pkl,lm,smf->pskf", lib.matrices, dm[o], p.basis.F)
-            for o, lib in self.bound_libs.items()
-        }
+        products = {o: _bound_products(p.basis, lib, o) for o, lib in self.bound_libs.items()}
+        self.bound_pd = {o: v[0] for o, v in products.items()}  # (P, K, n + 1)
+        self.bound_ps = {o: v[1] for o, v in products.items()}  # (P, M, K, nz)
+        self.bound_pf = {o: v[2] for o, v in products.items()}  # (P, M, K, 6)
         self._mid_weights = bezier.bernstein(p.position_lib.rows - 1, 0.5)
         self._bound_version = 0  # counts changes of bound_items (the bound block's key)
         self._bound_key: tuple | None = None
         self._bound_cache: BoundBlock
-        self.sep_ps = np.einsum("pkl,slf->pskf", p.position_lib.matrices, p.basis.S)
+        self.sep_ps = _separation_products(p.basis, p.position_lib)  # (P, M, K, nz)
 
     # ----------------------------------------------------------------- geometry of an iterate
     def boundary(self, duration: float) -> np.ndarray:
@@ -787,6 +779,33 @@ class FleetQP:
             lim = (p.v_max if order == 1 else p.a_max) * (1 - p.bound_margin)
             h_min = max(h_min, float(np.max((peak / lim) ** (1.0 / order))))
         return h_min * m
+
+
+@lru_cache(maxsize=64)
+def _bound_products(
+    basis: Basis, lib: PieceLibrary, order: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Of the bound rows of one order on each piece: piece @ derivative ``(P, K, n + 1)``, and
+    that @ S and @ F per segment, ``(P, M, K, nz)`` and ``(P, M, K, 6)`` (eq. 21 on eq. 12;
+    order 0, the geofence, has the identity for derivative). Cached per basis and library,
+    themselves cached, so that planning a mission again does not rebuild them."""
+    dm = bezier.derivative_matrix(basis.degree, order)
+    out = (
+        np.matmul(lib.matrices, dm),
+        np.einsum("pkl,lm,smf->pskf", lib.matrices, dm, basis.S),
+        np.einsum("pkl,lm,smf->pskf", lib.matrices, dm, basis.F),
+    )
+    for a in out:
+        a.setflags(write=False)
+    return out
+
+
+@lru_cache(maxsize=64)
+def _separation_products(basis: Basis, lib: PieceLibrary) -> np.ndarray:
+    """Piece @ S per segment, ``(P, M, K, nz)``, of the separation rows (cached as above)."""
+    out = np.einsum("pkl,slf->pskf", lib.matrices, basis.S)
+    out.setflags(write=False)
+    return out
 
 
 def _sorted_difference(a: np.ndarray, b: np.ndarray) -> np.ndarray:
