@@ -14,7 +14,7 @@ points to ``K`` points whose convex hull contains that part of the curve:
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import cache
+from functools import cache, cached_property
 
 import numpy as np
 
@@ -32,10 +32,15 @@ class PieceLibrary:
     def rows(self) -> int:
         return self.matrices.shape[1]
 
-    def refinable(self, ids: np.ndarray) -> np.ndarray:
+    @cached_property
+    def _refinable(self) -> np.ndarray:
         mask = np.zeros(len(self.matrices), dtype=bool)
         mask[list(self.leaves)] = True
-        return mask[ids]
+        return mask
+
+    def refinable(self, ids: np.ndarray) -> np.ndarray:
+        """Whether each piece ``ids`` has finer descendants."""
+        return self._refinable[ids]
 
     def split(self, ids: np.ndarray, mask: np.ndarray, *carried: np.ndarray):
         """Replace the pieces ``ids[mask]`` by their finest descendants. Arrays in ``carried``

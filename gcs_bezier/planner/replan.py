@@ -49,6 +49,14 @@ def world_at(
     """The mission as seen at mission time ``t``, with times counted from ``t``: the obstacles
     known by ``known_at`` (default ``t``; ``appear_at <= known_at``; all of them with
     ``keep_unknown``), each moving one's centre where it is at ``t`` (``center + velocity t``)."""
+    data = _world_data(mission, t, known_at, keep_unknown)
+    return parse_mission(data, f"<{mission.name} at t = {t:g} s>")
+
+
+def _world_data(
+    mission: Mission, t: float, known_at: float | None, keep_unknown: bool = False
+) -> dict[str, Any]:
+    """:func:`world_at` as a mission dictionary, not yet validated."""
     data = mission_to_dict(mission)
     known = t if known_at is None else known_at
     kept = []
@@ -61,7 +69,7 @@ def world_at(
         o["appear_at"] = max(0.0, float(o.get("appear_at", 0.0)) - t)
         kept.append(o)
     data["obstacles"] = kept
-    return parse_mission(data, f"<{mission.name} at t = {t:g} s>")
+    return data
 
 
 def _cut(tr: Trajectory, t: float) -> list[BezierSegment]:
@@ -203,7 +211,7 @@ def from_switch(
             f"t_switch {t_switch:g} s leaves {remaining:.3g} s of a {plan.t_end:g} s plan: "
             f"a replan needs at least {MIN_REMAINING:g} s"
         )
-    data = mission_to_dict(world_at(mission, t_switch, known_at=known_at))
+    data = _world_data(mission, t_switch, known_at)  # validated once, below
     data["name"] = f"{mission.name}-replan-{t_switch:g}"
     data["planner"]["duration"] = float(remaining)
     given = states or {}
