@@ -13,7 +13,7 @@ from numpy.polynomial import Polynomial
 
 from gcs_bezier import bezier
 from gcs_bezier.checker import check_plan, min_of_bezier
-from gcs_bezier.checker.minimum import branch_and_bound
+from gcs_bezier.checker.minimum import PRESPLIT_UP_TO, branch_and_bound
 from gcs_bezier.checker.separation import squared_norm
 from gcs_bezier.mission import Mission, parse_mission
 from gcs_bezier.plan import BezierSegment, Plan, Trajectory
@@ -119,13 +119,14 @@ def power_basis(cp: np.ndarray) -> Polynomial:
 # ---------------------------------------------------------------------------------------------
 
 
+@pytest.mark.parametrize("n_curves", [40, PRESPLIT_UP_TO + 1])  # pre-split or not
 @pytest.mark.parametrize("degree", [1, 2, 5, 8, 16])
-def test_min_of_bezier_against_dense_sampling(degree: int) -> None:
+def test_min_of_bezier_against_dense_sampling(degree: int, n_curves: int) -> None:
     rng = np.random.default_rng(degree)
-    cp = rng.normal(0.0, 5.0, (40, degree + 1))
+    cp = rng.normal(0.0, 5.0, (n_curves, degree + 1))
     tol = 1e-6
     upper, lower, tau = min_of_bezier(cp, tol)
-    assert upper.shape == lower.shape == tau.shape == (40,)
+    assert upper.shape == lower.shape == tau.shape == (n_curves,)
     grid = np.linspace(0.0, 1.0, 100_001)
     dense = (cp @ bezier.bernstein(degree, grid).T).min(axis=1)
     assert np.all(upper - lower <= tol + 1e-12)

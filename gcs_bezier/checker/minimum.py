@@ -8,6 +8,7 @@ the gap between the best attained value and every live piece's bound is within t
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cache
 
 import numpy as np
 
@@ -28,6 +29,21 @@ class Minimum:
     curve: np.ndarray  # index of the curve attaining ``upper``
     tau: np.ndarray  # parameter at which ``upper`` is attained
     converged: np.ndarray  # bool: gap within tolerance
+
+
+#: calls with at most this many curves start each as PRESPLIT equal pieces (eq. 12): on small
+#: inputs a subdivision round costs its Python overhead, not its arithmetic
+PRESPLIT_UP_TO = 256
+PRESPLIT = 32
+
+
+@cache
+def _presplit(m: int, n_p: int) -> np.ndarray:
+    """``(m + 1, n_p (m + 1))``: control points ``cp @ this`` are those of ``n_p`` equal pieces."""
+    mats = bezier.split_matrices(m, n_p)  # (n_p, m + 1, m + 1)
+    out = np.ascontiguousarray(mats.transpose(2, 0, 1).reshape(m + 1, n_p * (m + 1)))
+    out.setflags(write=False)
+    return out
 
 
 def _update_best(
@@ -105,6 +121,15 @@ def branch_and_bound(
     pieces, curve = cp, rows
     start = np.zeros(n_curves)
     width = np.ones(n_curves)
+    if n_curves <= PRESPLIT_UP_TO and n_curves * PRESPLIT <= max_pieces:
+        # few curves: the first rounds would only halve them all, at a call's cost each
+        n_p = PRESPLIT
+        pieces = (cp @ _presplit(m, n_p)).reshape(n_curves * n_p, m1)
+        curve = np.repeat(rows, n_p)
+        start = np.tile(np.arange(n_p) / n_p, n_curves)
+        width = np.full(len(curve), 1.0 / n_p)
+        # each piece starts at a value its curve attains (eq. 10)
+        _update_best(best, best_curve, best_tau, group[curve], curve, pieces[:, 0], start)
     for _ in range(max_rounds):
         grp = group[curve]
         lo = pieces.min(axis=1)  # convex hull: the piece never goes below its control points
