@@ -103,15 +103,36 @@ def write_atomically(path: Path, write: Callable[[Path], Any]) -> None:
 def certify(
     mission: Mission, constraints: str | None, solver: str
 ) -> tuple[Plan | None, CheckReport | None, str, list[str]]:
-    """Plan and certify; ``(plan, report, reason, hints)`` with ``plan`` None unless certified."""
+    """Plan and certify; ``(plan, report, reason, hints)`` with ``plan`` None unless certified.
+    With ``planner.horizon`` the receding-horizon planner (``planner/horizon.py``) plans it."""
     from .planner.fleet import plan_mission
 
+    if mission.planner.horizon is not None:
+        return _certify_receding(mission, constraints, solver)
     result = plan_mission(mission, constraints=constraints, solver=solver)
     if result.certified and result.plan is not None and result.report is not None:
         result.plan.stats.setdefault("solver", solver)
         return result.plan, result.report, "", []
     reason = result.reason or "the planner returned no certified plan"
     return None, result.report, reason, list(result.hints)
+
+
+def _certify_receding(
+    mission: Mission, constraints: str | None, solver: str
+) -> tuple[Plan | None, CheckReport | None, str, list[str]]:
+    """:func:`certify` for a mission with ``planner.horizon``: the joined receding plan."""
+    from .planner.horizon import plan_receding
+
+    result = plan_receding(mission, constraints=constraints, solver=solver)
+    if result.plan is not None and result.report is not None:
+        result.plan.stats.setdefault("solver", solver)
+        return result.plan, result.report, "", []
+    hint = (
+        "every piece stops the drones at rest where they cannot go on: clear their way "
+        "(obstacles, geofence), give a longer planner.horizon.length, or plan the whole way "
+        "(horizon: null)"
+    )
+    return None, result.report, f"receding horizon: {result.reason}", [hint]
 
 
 def say_no_plan(reason: str, hints: list[str]) -> None:
@@ -226,7 +247,9 @@ def summary_lines(
     cert = report.certified if report.certified is not None else plan.certified
     e = cert.tracking_tolerance if cert is not None else 0.0
     duration = _num(plan.t_end, ".3f", " s")
-    if mission.planner.min_time:
+    if mission.planner.horizon is not None:
+        duration += " (receding horizon)"
+    elif mission.planner.min_time:
         duration += " (minimum time)"
     n = len(plan.trajectories)
     if n >= 2:
@@ -238,6 +261,7 @@ def summary_lines(
         ("drones", str(n)),
         ("duration", duration),
         ("solve time", _solve_text(stats)),
+        *_horizon_rows(stats),
         ("min separation", sep),
     ]
     if cert is not None and e > 0:
@@ -254,6 +278,18 @@ def summary_lines(
     ]
     width = max(len(k) for k, _ in rows)
     return [f"{k:<{width}}  {v}" for k, v in rows]
+
+
+def _horizon_rows(stats: dict[str, Any]) -> list[tuple[str, str]]:
+    """The ``horizon`` row of a receding-horizon plan (none otherwise)."""
+    h = stats.get("horizon")
+    if not isinstance(h, dict):
+        return []
+    longest = h.get("max_replan_time_s")
+    text = f"{h.get('length')} s ahead every {h.get('period')} s: {h.get('replans')} plans "
+    text += f"({h.get('certified_replans')} certified), the longest "
+    text += _num(longest * 1000 if isinstance(longest, int | float) else None, ".1f", " ms")
+    return [("horizon", text)]
 
 
 def print_summary(lines: list[str], out: TextIO | None = None) -> None:

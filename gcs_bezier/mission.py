@@ -43,6 +43,7 @@ __all__ = [
     "parse_constraints",
     "Drone",
     "Geofence",
+    "HorizonConfig",
     "Limits",
     "Mission",
     "MissionError",
@@ -208,6 +209,28 @@ def parse_constraints(value: str) -> tuple[str, int]:
     return kind, number
 
 
+class HorizonConfig(_Model):
+    """A receding horizon (``planner.horizon``): plan ``length`` s ahead, each plan ending at
+    rest in the free space, and plan again every ``period`` s (``planner/horizon.py``)."""
+
+    length: Num = Field(ge=lim.MIN_DURATION, le=lim.MAX_DURATION)
+    period: Num = Field(gt=0.0, le=lim.MAX_DURATION)
+
+    @model_validator(mode="after")
+    def _check_period(self) -> HorizonConfig:
+        if self.period >= self.length:
+            raise _Problems(
+                [
+                    (
+                        ("period",),
+                        f"must be shorter than the horizon length {self.length:g} s (got "
+                        f"{self.period:g} s): the next plan starts before this one ends",
+                    )
+                ]
+            )
+        return self
+
+
 class PlannerConfig(_Model):
     """Settings of the Bézier planner."""
 
@@ -223,6 +246,8 @@ class PlannerConfig(_Model):
     tolerance: Num = Field(default=1e-3, gt=0.0, le=lim.MAX_POSITION)
     #: ``qp`` (ours), or a baseline to compare with: ``nlp``, ``grid:DT``, ``ipopt[:DT]``
     method: Annotated[str, Strict()] = "qp"
+    #: None: plan the whole way to the goals; else a receding horizon (``HorizonConfig``)
+    horizon: HorizonConfig | None = None
 
     #: the planners ``method`` selects (``grid`` needs ``:DT``, ``ipopt`` takes one)
     METHODS: ClassVar[tuple[str, ...]] = ("qp", "nlp", "grid", "ipopt")
@@ -726,6 +751,7 @@ _CHILDREN: dict[type[BaseModel], dict[str, type[BaseModel]]] = {
         "obstacles": Obstacle,
     },
     Drone: {"start": State, "goal": State},
+    PlannerConfig: {"horizon": HorizonConfig},
 }
 _ID_LISTS = ("drones", "obstacles")
 
