@@ -642,6 +642,8 @@ class Mission(_Model):
     on_arrival: Literal["hold", "land"] = "hold"
     on_abort: Literal["hold", "land", "rtl"] = "hold"  # rtl: the autopilot's return to launch
     on_link_return: Literal["hold", "resume", "land"] = "hold"
+    #: a drone lost in flight: the others hold, or fly on replanned around its failsafe region
+    on_link_loss: Literal["hold", "replan"] = "hold"
     max_tracking_error: Length = 1.5
     signing: Signing | None = None
 

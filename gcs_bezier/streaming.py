@@ -279,6 +279,7 @@ class SetpointStream:
         self._paused_at: float | None = None  # mission time the clock is paused at
         self._resume_pending = False
         self._frozen: dict[str, np.ndarray] = {}
+        self._muted: set[str] = set()  # sent nothing (a drone lost, left to its failsafe)
         self._last_pos: np.ndarray | None = None  # setpoints of the last tick, (n, d)
         self._last_t: float | None = None  # mission time of the last tick (None: not started)
         self._running = False
@@ -416,6 +417,20 @@ class SetpointStream:
     @property
     def frozen(self) -> frozenset[str]:
         return frozenset(self._frozen)
+
+    @property
+    def muted(self) -> frozenset[str]:
+        return frozenset(self._muted)
+
+    def mute(self, drone_id: str, muted: bool = True) -> None:
+        """Send this drone nothing from the next tick on (``muted``), or again (False); the
+        others and the clock are not affected."""
+        if drone_id not in self._index:
+            raise KeyError(f"no drone {drone_id!r} in the stream")
+        if muted:
+            self._muted.add(drone_id)
+        else:
+            self._muted.discard(drone_id)
 
     def freeze(self, drone_id: str) -> None:
         """Hold this drone at its last setpoint (zero velocity, acceleration); the clock runs."""
@@ -592,6 +607,8 @@ class SetpointStream:
         self._last_pos = pos.copy()  # what freeze() holds from now on, even during this tick
         self._lateness.add(clock.monotonic() - deadline)
         for i, d in enumerate(self.drones):
+            if d in self._muted:
+                continue
             try:
                 res = self._send(d, t, pos[i], vel[i], acc[i])
                 if inspect.isawaitable(res):

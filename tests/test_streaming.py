@@ -579,3 +579,25 @@ def test_one_instant_sampled_as_many_are() -> None:
         many = tr.sample(ts, order)
         one = np.array([tr.sample(float(t), order) for t in ts])
         assert np.allclose(one, many, rtol=0.0, atol=1e-12), order
+
+
+def test_a_muted_drone_is_sent_nothing_until_unmuted() -> None:
+    """``mute``: a drone lost and left to its failsafe gets no setpoint (nor counts one),
+    the other and the clock go on; unmuted, it gets the plan of the running clock again."""
+    plan = hand_plan()
+    clock = FakeClock()
+    rec = Recorder(clock)
+    stream = SetpointStream(plan, rec, rate_hz=20.0, clock=clock)
+    stream.start()
+    rec.hooks[("b", 20)] = lambda: stream.mute("a")  # after tick 20 (t = 1)
+    rec.hooks[("b", 40)] = lambda: stream.mute("a", False)  # after tick 40 (t = 2)
+    run(stream, until=EPOCH + 3.0)
+    a, b = rec.of("a"), rec.of("b")
+    assert [round(t * 20) for t, *_ in b] == list(range(60))  # b: every tick
+    assert [round(t * 20) for t, *_ in a] == [*range(21), *range(41, 60)]
+    for t, p, *_ in a[21:]:
+        np.testing.assert_allclose(p, plan.trajectory("a").position(t), atol=1e-12)
+    assert stream.stats().setpoints == {"a": 40, "b": 60}
+    assert stream.muted == frozenset()
+    with pytest.raises(KeyError):
+        stream.mute("c")

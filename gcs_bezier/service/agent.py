@@ -34,6 +34,17 @@ class DroneAgent:
         self.tracking_error: float | None = None  # m, the latest sample
         self.late_since: float | None = None  # monotonic s since its positions are read late
         self.hands_off = False  # it left offboard by itself: never commanded again
+        #: lost in flight and left to its own failsafe (``on_link_loss: replan``): out of the
+        #: plan, not commanded, not watched; ``released_sample``: its last position's instant
+        self.released = False
+        self.released_sample: float | None = None
+        #: released, heard again and being taken back (``on_link_return: resume``): streamed
+        #: its hold, then OFFBOARD, then replanned to its goal with the others
+        self.rejoining = False
+        #: its setpoint-loss timeout (PX4 COM_OF_LOSS_T, ArduPilot GUID_TIMEOUT), s, and PX4's
+        #: offboard-loss action (COM_OBL_RC_ACT), as read in preflight (None: not read)
+        self.setpoint_loss_timeout: float | None = None
+        self.loss_action: int | None = None
         self.arrival_error: float | None = None
         self._fleet_key: Any = None  # the position message converted last
         self._map: DroneMap | None = None
@@ -72,7 +83,12 @@ class DroneAgent:
     @property
     def commandable(self) -> bool:
         """Heard, not lost, not taken over: the service may still command it (hold, land)."""
-        return self.link.alive and self.stage is not Stage.LOST and not self.hands_off
+        return (
+            self.link.alive
+            and self.stage is not Stage.LOST
+            and not self.hands_off
+            and (not self.released or self.rejoining)
+        )
 
     def frame_map(self, frame: FleetFrame) -> DroneMap | None:
         """Its local NED <-> the fleet frame (linearised where it flies, :class:`DroneMap`);

@@ -99,14 +99,17 @@ class FlightError(GcsBezierError):
 @dataclass
 class FlightConfig:
     """Settings of one flight. Those left ``None`` come from the mission file (its
-    ``on_arrival``, ``on_abort``, ``on_link_return``, ``takeoff_altitude``, ``stream_rate_hz``
-    and ``max_tracking_error``): see :meth:`resolved`."""
+    ``on_arrival``, ``on_abort``, ``on_link_return``, ``on_link_loss``, ``takeoff_altitude``,
+    ``stream_rate_hz`` and ``max_tracking_error``): see :meth:`resolved`."""
 
     on_arrival: Literal["hold", "land"] | None = None
     #: what an abort or Ctrl-C ends with, once the fleet holds: stay, land where it is, or
     #: the autopilot's own return to launch (PX4 AUTO.RTL, ArduCopter RTL)
     on_abort: Literal["hold", "land", "rtl"] | None = None
     on_link_return: Literal["hold", "resume", "land"] | None = None
+    #: a drone lost in flight: the others hold (then ``on_link_return``), or fly on,
+    #: replanned around its failsafe region (service/lost_region.py)
+    on_link_loss: Literal["hold", "replan"] | None = None
     takeoff_altitude: float | None = None  # m above each drone's ground (its local origin)
     rate_hz: float | None = None  # setpoints per sim second (wall rate = this * speed factor)
     max_tracking_error: float | None = None  # m; above it the fleet holds
@@ -176,6 +179,8 @@ class FlightConfig:
             raise ValueError(
                 f"on_link_return must be hold, resume or land, got {self.on_link_return!r}"
             )
+        if self.on_link_loss not in (None, "hold", "replan"):
+            raise ValueError(f"on_link_loss must be hold or replan, got {self.on_link_loss!r}")
         if self.px4_takeoff not in ("autopilot", "offboard"):
             raise ValueError(f"px4_takeoff must be autopilot or offboard, got {self.px4_takeoff!r}")
         if not (self.speed_factor > 0 and math.isfinite(self.speed_factor)):
@@ -204,6 +209,7 @@ class FlightConfig:
             on_arrival=self.on_arrival or mission.on_arrival,
             on_abort=self.on_abort or mission.on_abort,
             on_link_return=self.on_link_return or mission.on_link_return,
+            on_link_loss=self.on_link_loss or mission.on_link_loss,
             takeoff_altitude=self.takeoff_altitude or float(mission.takeoff_altitude),
             rate_hz=self.rate_hz or float(mission.stream_rate_hz),
             max_tracking_error=self.max_tracking_error or float(mission.max_tracking_error),

@@ -55,6 +55,12 @@ class FlightContext:
         #: a drone measured off its plan beyond the drift threshold (``replan_drift`` of e):
         #: ``on_drift(drone, plan time, position, velocity)``, the replanner's (None: not)
         self.on_drift: Callable[[str, float, np.ndarray, np.ndarray], None] | None = None
+        #: a drone's link is lost in flight (``on_lost(agent, silent sim s)``): True if it was
+        #: released to its failsafe and the others fly on (``on_link_loss: replan``), False
+        #: (or None here) if the fleet holds
+        self.on_lost: Callable[[DroneAgent, float], bool] | None = None
+        #: a drone released so is heard again, with fresh positions (``on_back(agent)``)
+        self.on_back: Callable[[DroneAgent], None] | None = None
 
     # -- output ------------------------------------------------------------------------------
     def say(self, line: str) -> None:

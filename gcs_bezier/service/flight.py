@@ -23,7 +23,9 @@ airborne states -> stream the start hold -> shared mission clock ... as above; h
 No plan, no flight: nothing is armed unless every piece of the plan is certified. During the
 flight, a drone whose link goes silent or that leaves OFFBOARD by itself makes the whole fleet
 hold (frozen setpoints, then the autopilot's hold mode on every drone still heard); an abort
-(:meth:`FlightService.request_abort`, Ctrl-C / SIGTERM in the CLI) does the same.
+(:meth:`FlightService.request_abort`, Ctrl-C / SIGTERM in the CLI) does the same. With
+``on_link_loss: replan`` a lost drone is released to its own failsafe instead and the others
+are replanned around where it can be (:mod:`.link_loss`).
 
 Times: plan and mission times are *sim* seconds, i.e. wall seconds times ``speed_factor``
 (1 against real vehicles; the mock's speed factor in tests). Link timeouts are wall seconds.
@@ -59,6 +61,7 @@ from .config import (
 from .context import FlightContext
 from .heap import frozen_heap
 from .lag import setpoint_lead
+from .link_loss import LinkLossPolicy
 from .log import FlightLog
 from .monitor import Monitor
 from .obstacle_feed import ObstacleFeed
@@ -318,8 +321,8 @@ class FlightService:
     ) -> None:
         """SetpointStream callback: fleet frame -> the drone's local NED, one setpoint."""
         a = self.ctx.agent(drone)
-        if a.hands_off:
-            return  # taken over by the operator: not one more setpoint
+        if a.hands_off or (a.released and not a.rejoining):
+            return  # taken over by the operator, or left to its failsafe: not one more setpoint
         m = a.frame_map(self.ctx.fleet_frame)
         assert m is not None  # streamed only to drones whose origin is known
         local = m.to_local(pos)
@@ -364,6 +367,9 @@ class FlightService:
         self._traffic = open_traffic(ctx, self.replanner.add)
         if ctx.config.replan_drift is not None:
             ctx.on_drift = self.replanner.drifted
+        policy = LinkLossPolicy(ctx, self.replanner)
+        if ctx.config.on_link_loss == "replan":
+            ctx.on_lost, ctx.on_back = policy.on_lost, policy.on_back
         monitor = asyncio.create_task(self.monitor.run(), name="monitor")
         try:
             await self._take_off()
@@ -375,6 +381,7 @@ class FlightService:
             await self._end_at_goals()
         finally:
             ctx.monitoring = False
+            policy.close()
             worker.close()
             if self._feed is not None:
                 self._feed.close()
@@ -439,18 +446,27 @@ class FlightService:
         """Arrived (or not): land or hold as ``on_arrival`` says; not arrived is an error."""
         cfg = self.ctx.config
         far = self._not_arrived()
+        released = [a.id for a in self.ctx.agents if a.released]
+        if released:
+            self.ctx.say(
+                f"{', '.join(released)}: lost in flight, left to its own failsafe (the "
+                "autopilot's job): not commanded since the loss"
+            )
         if cfg.on_arrival == "land":
             errors = await fleet_ops.land_all(self.ctx)
             if errors:
                 raise FlightError(Outcome.ABORTED, "landing: " + "; ".join(errors))
         else:
             await fleet_ops.hold_all(self.ctx, "arrived")
+        lost = "".join(f"; {d}: link lost in flight, left to its failsafe" for d in released)
         if far:
             raise FlightError(
                 Outcome.NOT_ARRIVED,
                 f"not arrived (farther than {cfg.arrival_tolerance:g} m from the goal after "
-                f"settling): {', '.join(far)}",
+                f"settling): {', '.join(far)}{lost}",
             )
+        if lost:
+            raise FlightError(Outcome.NOT_ARRIVED, "not arrived: " + lost.removeprefix("; "))
 
     async def _follow(self) -> bool:
         """Start the mission clock, follow the plan, settle at the goals: True on arrival,
@@ -468,6 +484,7 @@ class FlightService:
         replanner = self.replanner
         task = None
         live = self._feed is not None or self._traffic is not None or ctx.on_drift is not None
+        live = live or ctx.on_lost is not None
         if (replanner.instants or live) and not ctx.resumed:
             task = asyncio.create_task(replanner.run(), name="replanner")
         try:
@@ -478,7 +495,8 @@ class FlightService:
                 await stop_task(task)
         if not ctx.aborted:
             for a in ctx.agents:
-                a.set_stage(Stage.SETTLING)
+                if not a.released:  # a lost one stays "link lost"
+                    a.set_stage(Stage.SETTLING)
             if not await ctx.sleep_sim(ctx.config.settle_time):
                 self._measure_arrival()
         return not ctx.aborted
@@ -508,7 +526,7 @@ class FlightService:
         drone in offboard) or land; any other abort: ``on_abort`` (hold or land). False ends the
         flight with the abort's outcome and reason."""
         ctx, cfg = self.ctx, self.ctx.config
-        lost = [a for a in ctx.agents if a.stage is Stage.LOST]
+        lost = [a for a in ctx.agents if a.stage is Stage.LOST and not a.released]
         if lost and ctx.abort_outcome is Outcome.ABORTED and cfg.on_link_return != "hold":
             names = ", ".join(a.id for a in lost)
             ctx.say(
@@ -562,6 +580,8 @@ class FlightService:
         """Plan from the measured (airborne, at rest) states to the goals and enter offboard
         again; a FlightError if a drone is not airborne or no plan is certified."""
         ctx = self.ctx
+        if any(a.released for a in ctx.agents):  # out of the plan and the mission
+            raise FlightError(Outcome.ABORTED, "a drone was released to its failsafe")
         await fleet_ops.wait_still(ctx, ctx.agents, ctx.config.takeoff_timeout)
         down = [a.id for a in ctx.agents if not a.airborne]
         if down:
@@ -578,6 +598,8 @@ class FlightService:
         before any landing starts; "not arrived" otherwise (or without a position)."""
         tol = self.ctx.config.arrival_tolerance
         for a in self.ctx.agents:
+            if a.released:
+                continue  # lost in flight: it stays "link lost"
             meas = a.fleet_position(self.ctx.fleet_frame)
             if meas is not None:
                 a.arrival_error = float(np.linalg.norm(meas - np.asarray(a.drone.goal.position)))

@@ -2,7 +2,9 @@
 error against its plan at the instant it measured, and its distance to every other drone at
 that instant (below R: a safety violation). Every :data:`~.preflight.MONITOR_PERIOD`: links,
 modes and the geofence. Any of them makes the whole fleet hold
-(:meth:`~.context.FlightContext.request_abort`).
+(:meth:`~.context.FlightContext.request_abort`), but a lost link that ``ctx.on_lost`` takes
+(``on_link_loss: replan``): that drone is released, no longer watched, until it is heard again
+(``ctx.on_back``).
 """
 
 from __future__ import annotations
@@ -43,7 +45,8 @@ class Monitor:
         if a.stage is Stage.FOLLOWING:
             self._measure_tracking(a)
         if self.ctx.monitoring:
-            self._check_age(a)
+            if not a.released:
+                self._check_age(a)
             if recorded:
                 self._check_separation(a)
 
@@ -78,10 +81,11 @@ class Monitor:
         return self._positions
 
     def _record(self, a: DroneAgent) -> bool:
-        """``a``'s latest sample into the fleet's table; False when it has none yet."""
+        """``a``'s latest sample into the fleet's table; False when it has none yet (or, for a
+        drone released to its failsafe, none since its release)."""
         st = a.link.state
         p = a.fleet_position(self.ctx.fleet_frame)
-        if p is None:
+        if p is None or (a.released and st.position_measured == a.released_sample):
             return False
         self._table().update(a.index, p, st.velocity, st.position_measured)
         return True
@@ -186,28 +190,51 @@ class Monitor:
 
     def _measure_common(self, now: float) -> None:
         ctx = self.ctx
-        if len(ctx.agents) < 2 or not all([self._record(a) for a in ctx.agents]):
+        recorded = [self._record(a) for a in ctx.agents]
+        if not all(ok or a.released for a, ok in zip(ctx.agents, recorded, strict=True)):
             return
-        common = self._table().at(now, ctx.config.speed_factor)
+        rows = [i for i, ok in enumerate(recorded) if ok]  # released drones: once heard again
+        if len(rows) < 2:
+            return
+        common = self._table().at(now, ctx.config.speed_factor)[rows]
         dmin = min_pair_distance(common[:, None, :])[0][0]
         ctx.min_separation = min(ctx.min_separation, float(dmin))
+
+    def _release(self, a: DroneAgent, quiet: float) -> bool:
+        """``on_link_loss: replan``: the loss of ``a`` (silent ``quiet`` wall s since its last
+        position arrived; counted from when it was measured, if earlier) is handed to
+        ``ctx.on_lost``; True if it took it (``a`` released: its row forgotten, the fleet
+        flies on), False if the fleet must hold."""
+        on_lost, measured = self.ctx.on_lost, a.link.state.position_measured
+        if measured is not None:
+            quiet = max(quiet, time.monotonic() - measured)
+        if on_lost is None or not on_lost(a, quiet * self.ctx.config.speed_factor):
+            return False
+        self._table().forget(a.index)
+        return True
 
     def _drone_fault(self, a: DroneAgent, now: float, stale: float) -> str:
         """Why ``a`` makes the fleet hold now ("" if it does not); its stage says so."""
         st = a.link.state
         quiet = now - st.position_time if st.position_time is not None else math.inf
         fence = self.ctx.mission.geofence
+        if a.released:  # lost, left to its own failsafe: not the service's to watch
+            heard = a.link.alive and quiet <= stale
+            fresh = heard and st.position_measured != a.released_sample
+            if fresh and self.ctx.on_back is not None and not a.rejoining:
+                self.ctx.on_back(a)  # heard again: whether it is taken back is the policy's
+            return ""
         if a.link.duplicate_peer is not None:
             a.set_stage(Stage.FAILED, f"duplicate system id {a.drone.system_id}")
             return f"{a.id}: {duplicate_id(a)}"
         if not a.link.alive:
             a.set_stage(Stage.LOST, f"no HEARTBEAT for {st.heartbeat_age():.1f} s")
-            return f"{a.id}: link lost"
+            return "" if self._release(a, quiet) else f"{a.id}: link lost"
         if quiet > stale:
             # the drone's own offboard-loss failsafe (PX4 COM_OF_LOSS_T, 1 s) may stop it
             # before its HEARTBEAT times out: the others must not fly on meanwhile
             a.set_stage(Stage.LOST, f"no position for {quiet:.2f} s")
-            return f"{a.id}: link lost (telemetry silent)"
+            return "" if self._release(a, quiet) else f"{a.id}: link lost (telemetry silent)"
         if a.hands_off:
             return ""  # the operator has it (take_over): not the service's to watch
         if st.mode != a.link.mode_spec("offboard").name or not st.armed:

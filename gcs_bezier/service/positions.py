@@ -35,6 +35,12 @@ class PositionTable:
         self.velocity[i] = (0.0, 0.0, 0.0) if velocity is None else velocity
         self.measured[i] = np.nan if measured is None else measured
 
+    def forget(self, i: int) -> None:
+        """Drone ``i`` has no sample any more (lost: its last one is no measure of now)."""
+        self.position[i] = np.nan
+        self.velocity[i] = 0.0
+        self.measured[i] = np.nan
+
     def at(self, when: float, speed_factor: float = 1.0) -> np.ndarray:
         """Every position moved with its velocity to local time ``when`` (at most
         :data:`MAX_EXTRAPOLATION` wall s either way: the drones' latest samples were taken

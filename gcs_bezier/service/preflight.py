@@ -42,6 +42,7 @@ PREARM_WAIT = 5.0  # wall s a ready drone may take to pass its arming checks
 POSITION_MSG_ID = 32  # LOCAL_POSITION_NED
 # each flavor's timeout after which a vehicle stops by itself when setpoints stop coming
 SETPOINT_LOSS_PARAM = {Flavor.PX4: "COM_OF_LOSS_T", Flavor.ARDUPILOT: "GUID_TIMEOUT"}
+LOSS_ACTION_PARAM = "COM_OBL_RC_ACT"  # PX4's action after the offboard loss
 
 
 def check_mission(mission: Mission) -> FleetFrame:
@@ -392,12 +393,12 @@ async def check_failsafes(ctx: FlightContext) -> None:
     need = loss_detection_time(ctx.config)
 
     async def one(a: DroneAgent) -> None:
-        try:
-            value = await a.link.read_param(name, timeout=0.5)
-        except LinkError as exc:
-            ctx.say(f"{a.id}: could not read {name} ({exc}); check it is > {need:.2f} s")
+        value = await _read_param(ctx, a, name, f"check it is > {need:.2f} s")
+        if value is None:
             return
-        ctx.log.write("param", a.id, name=name, value=value)
+        a.setpoint_loss_timeout = float(value)
+        if ctx.config.on_link_loss == "replan" and ctx.flavor is Flavor.PX4:
+            await _read_loss_action(ctx, a)
         if value < need:
             ctx.say(
                 f"warning: {a.id}: {name} = {value:g} s is shorter than the {need:.2f} s the "
@@ -406,6 +407,25 @@ async def check_failsafes(ctx: FlightContext) -> None:
             )
 
     await asyncio.gather(*(one(a) for a in ctx.agents))
+
+
+async def _read_loss_action(ctx: FlightContext, a: DroneAgent) -> None:
+    """PX4's offboard-loss action (COM_OBL_RC_ACT) into ``a``: whether its failsafe region
+    is a hold or a descent (service/lost_region.py); unread, a descent is assumed."""
+    value = await _read_param(ctx, a, LOSS_ACTION_PARAM, "a loss is taken to land it")
+    if value is not None:
+        a.loss_action = int(value)
+
+
+async def _read_param(ctx: FlightContext, a: DroneAgent, name: str, unread: str) -> float | None:
+    """Parameter ``name`` of ``a``, logged; None, and ``unread`` said, when it cannot be read."""
+    try:
+        value = await a.link.read_param(name, timeout=0.5)
+    except LinkError as exc:
+        ctx.say(f"{a.id}: could not read {name} ({exc}); {unread}")
+        return None
+    ctx.log.write("param", a.id, name=name, value=value)
+    return value
 
 
 async def upload_geofences(ctx: FlightContext) -> None:

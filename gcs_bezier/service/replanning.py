@@ -12,6 +12,10 @@ checker against the world known then; the stream switches to it, and once every 
 rest in it the fleet holds (the flight ends as an abort, not an arrival). Braking that is not
 certified either (or not ready in time) holds the fleet at once, as the plan flown is not
 certified against the world any more.
+A drone lost in flight (``on_link_loss: replan``, :mod:`.link_loss`) is replanned for the same
+way: it leaves the mission and the plan replanned (its trajectory ends at the loss; it is
+"released"), its failsafe region (:mod:`.lost_region`) becomes a static obstacle; taken back
+after its link returns, it joins the mission again, replanned from rest where it holds.
 """
 
 from __future__ import annotations
@@ -27,13 +31,13 @@ from typing import Any, TypeVar
 import numpy as np
 
 from ..mission import Mission, Obstacle, mission_to_dict, parse_mission
-from ..plan import Plan, Trajectory
+from ..plan import BezierSegment, Plan, Trajectory
 from ..planner.braking import BrakingResult, braking_plan
-from ..planner.replan import State, join, replan_first, since, still_certified
+from ..planner.replan import State, join, replan_first, since, still_certified, until
 from .context import FlightContext
 from .worker import PlanningWorker, WorkerDied
 
-__all__ = ["REPLAN_LEAD", "Replanner", "with_obstacles"]
+__all__ = ["REPLAN_LEAD", "Replanner", "with_obstacles", "without_drones"]
 
 T = TypeVar("T")
 
@@ -97,6 +101,18 @@ class DriftStates:
 
 
 @dataclass(frozen=True)
+class RestStates:
+    """Drones at rest at their positions, whatever the switch instant (drones taken back after
+    a loss); plain data, for the worker process."""
+
+    positions: Mapping[str, tuple[float, float, float]]
+
+    def __call__(self, t_switch: float) -> dict[str, State]:
+        zero = np.zeros(3)
+        return {d: (np.asarray(p, float), zero, zero) for d, p in self.positions.items()}
+
+
+@dataclass(frozen=True)
 class Replanned:
     """What a replan sends back to the service: the joined plan (None: none certified), the
     switch instant it is for, and why not. The planner's full result (its world, the checker's
@@ -150,6 +166,15 @@ class Replanner:
         self._fed: list[Obstacle] = []
         self._drifts: dict[str, Drift] = {}
         self._quiet_until: dict[str, float] = {}  # mission time a drone may drift again
+        #: drones lost in flight, left to their failsafe (``on_link_loss: replan``): their
+        #: trajectories end at the loss, the others are replanned around their regions
+        self.released: set[str] = set()
+        self._lost: dict[str, Obstacle] = {}
+        self._removed: dict[str, dict[str, Any]] = {}  # their mission entries, and regions
+        self._regions: dict[str, str] = {}
+        self._back: dict[str, tuple[float, float, float]] = {}  # back, at rest there
+        self._order = [d.id for d in ctx.mission.drones]
+        self.running = False  # run() is on: a loss can be replanned for
         self._wake = asyncio.Event()
 
     def add(self, obstacles: list[Obstacle]) -> None:
@@ -169,6 +194,47 @@ class Replanner:
         self._drifts[drone] = Drift(t, np.asarray(position, float), np.asarray(velocity, float))
         self._wake.set()
 
+    def lost(self, drone: str, region: Obstacle) -> bool:
+        """``drone``'s link is lost: replan the others around ``region`` (its failsafe region,
+        :mod:`.lost_region`) without it. False when that cannot be done (no mission clock in
+        the mission's own plan, the replanner not running, nobody left to fly): the caller
+        holds the fleet instead."""
+        now = self._mission_time()
+        flying = [d.id for d in self.ctx.mission.drones if d.id not in self._lost]
+        if not self.running or now is None or now < 0.0 or flying == [drone]:
+            return False
+        self._lost[drone] = region.model_copy(update={"appear_at": now})  # known from now
+        self._wake.set()
+        return True
+
+    def hold_in_plan(self, drone: str, position: np.ndarray) -> bool:
+        """A released ``drone`` heard again, at rest at ``position``: from the end of its
+        trajectory (its loss) to the plan's end it holds there, in the plan streamed (what it
+        is sent once it is taken back). False without a plan or stream."""
+        ctx = self.ctx
+        if ctx.plan is None or ctx.stream is None or drone not in self.released:
+            return False
+        tr = ctx.plan.trajectory(drone)
+        last = tr.segments[-1]
+        p = np.asarray(position, float).reshape(1, -1)
+        stub = BezierSegment(tr.t_end, max(ctx.plan.t_end - tr.t_end, 1e-3),
+                             np.repeat(p, last.degree + 1, axis=0))  # fmt: skip
+        held = Trajectory(drone, [*tr.segments, stub])
+        plan = _with_trajectories(
+            ctx.plan, [held if t.id == drone else t for t in ctx.plan.trajectories]
+        )
+        # every drone streamed so far has the same trajectory in both: any instant will do
+        if not ctx.stream.switch(plan, math.inf):
+            return False
+        ctx.plan = plan
+        return True
+
+    def back(self, drone: str, position: np.ndarray) -> None:
+        """``drone``, released, is back under the ground's commands holding ``position``
+        (:meth:`hold_in_plan`): replan it into the fleet, from there to its goal."""
+        self._back[drone] = (float(position[0]), float(position[1]), float(position[2]))
+        self._wake.set()
+
     def _mission_time(self) -> float | None:
         stream = self.ctx.stream
         t = stream.mission_time() if stream is not None else None
@@ -176,11 +242,24 @@ class Replanner:
 
     async def run(self) -> None:
         """Until the flight holds (cancelled at its end)."""
-        ctx = self.ctx
         pending = list(self.instants)
-        await self._rehearse()
+        self.running = True
+        try:
+            await self._rehearse()
+            await self._loop(pending)
+        finally:
+            self.running = False
+
+    async def _loop(self, pending: list[float]) -> None:
+        ctx = self.ctx
         while not ctx.aborted:
             now = self._mission_time()
+            if now is not None and self._lost:
+                await self._replan_lost(now)
+                continue
+            if now is not None and self._back:
+                await self._replan_back(now)
+                continue
             due = [t for t in pending if now is not None and now >= t]
             if now is not None and (due or self._fed):
                 pending = [t for t in pending if t not in due]
@@ -209,7 +288,7 @@ class Replanner:
         now = self._mission_time()
         if ctx.plan is None or now is None:
             return
-        mission_plan = since(ctx.plan, ctx.mission_start)
+        mission_plan = since(self._flying(ctx.plan), ctx.mission_start)
         t = max(now + 1.0, 0.5 * mission_plan.t_end)
         if t > mission_plan.t_end - 1.0:
             return
@@ -271,6 +350,65 @@ class Replanner:
             ctx.known_at = now
         return kept
 
+    async def _replan_lost(self, now: float) -> None:
+        """The drones lost by now leave the plan (their trajectories end here: the plan keeps
+        their history) and the mission; their failsafe regions become static obstacles known
+        from ``now``; the others are replanned around them (braking if no plan is certified;
+        the fleet holds if it is too near the plan's end to replan)."""
+        lost, self._lost = self._lost, {}
+        ctx = self.ctx
+        assert ctx.plan is not None
+        self.released.update(lost)
+        for d in mission_to_dict(ctx.mission)["drones"]:
+            if d["id"] in lost:
+                self._removed[d["id"]] = d
+                self._regions[d["id"]] = lost[d["id"]].id
+        cut = until(ctx.plan, ctx.mission_start + now)
+        trajs = [cut.trajectory(tr.id) if tr.id in lost else tr for tr in ctx.plan.trajectories]
+        ctx.plan = _with_trajectories(ctx.plan, trajs)
+        ctx.mission = with_obstacles(without_drones(ctx.mission, set(lost)), list(lost.values()))
+        label = ", ".join(lost)
+        head = f"{label} lost at t = {now:.2f} s, its failsafe region an obstacle"
+        if not await self._replan(label, head, now, kind="lost"):
+            ctx.request_abort(f"{head}: too near the plan's end to replan")
+
+    async def _replan_back(self, now: float) -> None:
+        """The drones taken back (holding where they are, in OFFBOARD) join the mission again
+        without their regions and are replanned from rest there to their goals, with the
+        others as they fly (braking if no plan is certified)."""
+        back, self._back = self._back, {}
+        ctx = self.ctx
+        data = mission_to_dict(ctx.mission)
+        gone = {self._regions.pop(d, "") for d in back}
+        data["obstacles"] = [o for o in data.get("obstacles", []) if o["id"] not in gone]
+        data["drones"] += [self._removed.pop(d) for d in back if d in self._removed]
+        data["drones"].sort(key=lambda d: self._order.index(d["id"]))
+        ctx.mission = parse_mission(data, f"<{ctx.mission.name}>")
+        self.released.difference_update(back)
+        label = ", ".join(back)
+        head = f"{label} back at t = {now:.2f} s, replanned from where it holds to its goal"
+        if not await self._replan(label, head, now, RestStates(back), kind="back"):
+            ctx.say(f"{head}: too near the plan's end; it holds where it is")
+
+    def _flying(self, plan: Plan) -> Plan:
+        """``plan`` without the released drones: what is replanned and checked."""
+        if not self.released:
+            return plan
+        return _with_trajectories(
+            plan, [tr for tr in plan.trajectories if tr.id not in self.released]
+        )
+
+    def _joined(self, head: Plan, tail: Plan, t: float) -> Plan:
+        """:func:`~gcs_bezier.planner.replan.join` of the flying drones, the released ones'
+        trajectories (ended at their loss) kept as they are."""
+        flown = join(self._flying(head), tail, t)
+        if not self.released:
+            return flown
+        trajs = [
+            tr if tr.id in self.released else flown.trajectory(tr.id) for tr in head.trajectories
+        ]
+        return _with_trajectories(flown, trajs)
+
     async def _replan_drifts(self, now: float) -> None:
         """Replan the drones off their plans from their measured states (the others from
         their plans): a deviation measured at plan time ``t`` is carried to the switch
@@ -300,21 +438,22 @@ class Replanner:
         appear: float,
         states: Callable[[float], Mapping[str, State]] | None = None,
         kind: str = "appeared",
-    ) -> None:
+    ) -> bool:
         """Replan the fleet for ``head`` (what happened, said and logged with ``names`` as
-        ``kind``); ``states``: the measured states of drones off their plans, per switch."""
+        ``kind``); ``states``: the measured states of drones off their plans, per switch.
+        False: too near the plan's end, nothing done (else kept, replanned or braking)."""
         ctx = self.ctx
         assert ctx.plan is not None and ctx.stream is not None
         now = self._mission_time() or appear
         # the check whether the plan flown stays certified comes first, from the same lead
         t_switch = now + self._lead((self.last_duration or ctx.plan_seconds) + self.check_duration)
-        mission_plan = since(ctx.plan, ctx.mission_start)
+        mission_plan = since(self._flying(ctx.plan), ctx.mission_start)
         if t_switch > mission_plan.t_end - 0.5:
             ctx.say(f"{head}, too near the plan's end: not replanned")
-            return
+            return False
         started = time.monotonic()
         if states is None and await self._kept(names, head, now, t_switch, mission_plan):
-            return
+            return True
         # a failed try, then a switch later (a local planner, other directions), as much
         # later as a try takes; only instants that leave the plan half a second
         expected = self.last_duration or ctx.plan_seconds
@@ -334,7 +473,7 @@ class Replanner:
         if result is None:
             ctx.log.write("replan", None, appeared=names, t_switch=t_switch, ok=False, why=DIED)
             await self._brake(names, f"{head}: no certified replan ({DIED})")
-            return
+            return True
         t_switch = result.t_switch
         self.last_duration = time.monotonic() - started
         ms = 1000 * self.last_duration
@@ -342,17 +481,18 @@ class Replanner:
             why = result.reason or "no certified plan"
             ctx.log.write("replan", None, appeared=names, t_switch=t_switch, ok=False, why=why)
             await self._brake(names, f"{head}: no certified replan ({why})")
-            return
+            return True
         tail = since(result.plan, t_switch)
-        full = join(ctx.plan, tail, ctx.mission_start + t_switch)
+        full = self._joined(ctx.plan, tail, ctx.mission_start + t_switch)
         if not ctx.stream.switch(full, ctx.mission_start + t_switch):
             ctx.log.write("replan", None, appeared=names, t_switch=t_switch, ok=False, ms=ms)
             late = f"the replan took {ms:.0f} ms, past its switch at t = {t_switch:.2f} s"
             await self._brake(names, f"{head}: no certified replan in time ({late})")
-            return
+            return True
         self.replans += 1
         self._switched("replan", full, names, now, t_switch, ms, cause=kind)
         ctx.say(f"replanned: {head}; certified in {ms:.0f} ms, switched at t = {t_switch:.2f} s")
+        return True
 
     def _switched(
         self,
@@ -390,7 +530,7 @@ class Replanner:
         ctx = self.ctx
         assert ctx.plan is not None and ctx.stream is not None
         now = self._mission_time() or 0.0
-        mission_plan = since(ctx.plan, ctx.mission_start)
+        mission_plan = since(self._flying(ctx.plan), ctx.mission_start)
         t_switch = now + self._lead(self.check_duration)
         if t_switch >= mission_plan.t_end:
             ctx.log.write("braking", None, appeared=names, t_switch=t_switch, ok=False)
@@ -412,7 +552,8 @@ class Replanner:
             return
         ms = 1000 * (time.monotonic() - started)
         at = ctx.mission_start + t_switch
-        full = None if result.plan is None else join(ctx.plan, since(result.plan, t_switch), at)
+        tail = None if result.plan is None else since(result.plan, t_switch)
+        full = None if tail is None else self._joined(ctx.plan, tail, at)
         if full is None or not ctx.stream.switch(full, at):
             why = result.reason or f"ready after {ms:.0f} ms, past its switch t = {t_switch:.2f} s"
             ctx.log.write("braking", None, appeared=names, t_switch=t_switch, ok=False, why=why)
@@ -435,6 +576,17 @@ class Replanner:
         while not ctx.aborted and (self._mission_time() or 0.0) < t_stop + BRAKE_SETTLE:
             await ctx.sleep_sim(POLL * ctx.config.speed_factor)
         ctx.request_abort(f"{head}; braked (certified): every drone at rest by t = {t_stop:.2f} s")
+
+
+def without_drones(mission: Mission, drones: set[str]) -> Mission:
+    """``mission`` without ``drones`` (lost in flight: no longer planned)."""
+    data = mission_to_dict(mission)
+    data["drones"] = [d for d in data["drones"] if d["id"] not in drones]
+    return parse_mission(data, f"<{mission.name}>")
+
+
+def _with_trajectories(plan: Plan, trajectories: list[Trajectory]) -> Plan:
+    return Plan(plan.mission, plan.frame, plan.dims, trajectories, dict(plan.stats), plan.certified)
 
 
 def with_obstacles(mission: Mission, obstacles: list[Obstacle]) -> Mission:
