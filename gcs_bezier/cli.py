@@ -554,8 +554,6 @@ def cmd_fly(args: argparse.Namespace) -> int:
     from .service import fly_mission
 
     mission = load_mission(args.mission)
-    if mission.planner.horizon is not None:
-        err("warning: planner.horizon is used by `gcs-bezier plan` only: fly plans the whole way")
     if args.stream_rate is not None and args.stream_rate > 100:
         raise UsageError(f"--stream-rate: at most 100 Hz (got {args.stream_rate:g})")
     if args.replan_drift is not None and not args.replan_drift < 1.0:

@@ -55,14 +55,16 @@ from ..checker import CheckReport, check_plan
 from ..mission import Mission, MissionError, Obstacle, mission_to_dict, parse_mission
 from ..plan import BezierSegment, Plan, Trajectory
 from .fleet import PlanResult, plan_mission
-from .replan import State, join, state_at, world_at
+from .replan import ReplanResult, State, join, state_at, world_at
 
 __all__ = [
     "HorizonResult",
     "HorizonStep",
     "RecedingResult",
     "REACH",
+    "first_horizon",
     "horizon_mission",
+    "horizon_replan",
     "plan_horizon",
     "plan_receding",
     "reach_distance",
@@ -416,6 +418,42 @@ def replan_horizon(
         tracking_tolerance=tracking_tolerance,
     )
     return (join(held, h.plan, t_switch) if h.plan is not None else None), h
+
+
+def horizon_replan(
+    mission: Mission,
+    plan: Plan,
+    t_switch: float,
+    states: Mapping[str, State] | None = None,
+    *,
+    hold: float = 0.0,
+    **kwargs: Any,
+) -> ReplanResult:
+    """:func:`replan_horizon` as :func:`~.replan.replan` answers, for
+    :func:`~.replan.replan_first` (the flight's replans with a horizon): the joined plan,
+    held at rest ``hold`` s past its end unless it ends at the goals (a flight follows it
+    there until the next replan), and the horizon's planner result."""
+    joined, h = replan_horizon(mission, plan, t_switch, states, **kwargs)
+    if joined is not None and not h.final:
+        joined = _hold(joined, joined.t_end + hold)
+    piece = h.result or PlanResult(None, None, False, h.reason)
+    world = h.mission or world_at(mission, t_switch, known_at=kwargs.get("known_at"))
+    return ReplanResult(joined, piece, world, t_switch)
+
+
+def first_horizon(world: Mission, *, hold: float = 0.0, **kwargs: Any) -> PlanResult:
+    """The first piece of a receding-horizon flight (:func:`plan_horizon` from the mission's
+    start states, ``world``'s horizon length), as :func:`~.fleet.plan_mission` answers; held at
+    rest ``hold`` s past its end unless it ends at the goals."""
+    cfg = world.planner.horizon
+    if cfg is None:
+        raise ValueError(f"mission {world.name!r} has no planner.horizon")
+    starts = {d.id: _start(world, d.id) for d in world.drones}
+    h = plan_horizon(world, starts, cfg.length, **kwargs)
+    res = h.result or PlanResult(None, None, False, h.reason)
+    if h.plan is not None and not h.final:
+        res = PlanResult(_hold(h.plan, h.plan.t_end + hold), res.report, True, "", [], res.stats)
+    return res
 
 
 def _left(mission: Mission, plan: Plan) -> float:

@@ -168,11 +168,14 @@ def replan_first(
     states_at: Callable[[float], Mapping[str, State]] | None = None,
     *,
     ready_by: Sequence[float] | None = None,
+    planner: Callable[..., ReplanResult] | None = None,
     **kwargs: Any,
 ) -> ReplanResult:
-    """:func:`replan` at each switch instant in turn until one is certified (the last result
-    otherwise): the planner is a local method (sequential convex programming), and a switch a
-    little later starts it from other directions where the first found no plan.
+    """:func:`replan` (or ``planner``, with its arguments: the receding horizon's,
+    :func:`~.horizon.horizon_replan`) at each switch instant in turn until one is certified
+    (the last result otherwise): the planner is a local method (sequential convex
+    programming), and a switch a little later starts it from other directions where the first
+    found no plan.
     ``states_at(t_switch)``: the measured states of the drones off their plans, at each.
     ``ready_by``: per switch instant, the ``time.monotonic()`` by which its plan is needed; an
     instant that the last attempt's time would overrun is skipped, and a plan found after its
@@ -185,7 +188,7 @@ def replan_first(
         if ready_by is not None and started + took > ready_by[i] and i < last:
             continue  # too late for this one: the next instant may not be
         states = None if states_at is None else states_at(t)
-        result = replan(mission, plan, t, states, **kwargs)
+        result = (planner or replan)(mission, plan, t, states, **kwargs)
         took = time.monotonic() - started
         in_time = ready_by is None or time.monotonic() <= ready_by[i]
         if result.plan is not None and (in_time or i == last):

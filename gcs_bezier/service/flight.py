@@ -484,7 +484,7 @@ class FlightService:
         replanner = self.replanner
         task = None
         live = self._feed is not None or self._traffic is not None or ctx.on_drift is not None
-        live = live or ctx.on_lost is not None
+        live = live or ctx.on_lost is not None or ctx.mission.planner.horizon is not None
         if (replanner.instants or live) and not ctx.resumed:
             task = asyncio.create_task(replanner.run(), name="replanner")
         try:

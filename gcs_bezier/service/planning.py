@@ -9,12 +9,15 @@ import time
 
 import numpy as np
 
+from ..mission import Mission
 from ..plan import Plan
-from ..planner.fleet import plan_mission
+from ..planner.fleet import PlanResult, plan_mission
+from ..planner.horizon import first_horizon
 from ..planner.replan import world_at
 from .config import FlightError, Outcome, Stage
 from .context import FlightContext
 from .plans import concat_plans, plan_between, plan_or_fail
+from .replanning import HORIZON_HOLD
 
 __all__ = ["ground_down", "plan_flight", "plan_piece", "plan_resume"]
 
@@ -68,7 +71,7 @@ async def plan_flight(ctx: FlightContext, airborne: bool = False) -> None:
     ctx.mission_start = sum(p.t_end for p in pieces)
     ctx.say("planning the mission")
     started = time.monotonic()
-    res = await asyncio.to_thread(plan_mission, world_at(m, 0.0))  # what is known at t = 0
+    res = await asyncio.to_thread(_plan_mission, world_at(m, 0.0))  # what is known at t = 0
     ctx.plan_seconds = time.monotonic() - started
     pieces.append(plan_or_fail(res, "mission"))
     ctx.plan = concat_plans(m.name, pieces)
@@ -80,6 +83,16 @@ async def plan_flight(ctx: FlightContext, airborne: bool = False) -> None:
         f"plan certified: {len(pieces)} piece(s), {ctx.plan.t_end:.2f} s "
         f"(mission part from t = {ctx.mission_start:.2f} s)"
     )
+
+
+def _plan_mission(world: Mission) -> PlanResult:
+    """The mission's own part: the whole way, or with ``planner.horizon`` its first piece,
+    held at rest past its end for the in-flight replans that extend it
+    (:data:`~.replanning.HORIZON_HOLD`)."""
+    cfg = world.planner.horizon
+    if cfg is None:
+        return plan_mission(world)
+    return first_horizon(world, hold=HORIZON_HOLD * cfg.period)
 
 
 async def plan_resume(ctx: FlightContext) -> None:

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import math
 import time
 from collections.abc import Callable, Mapping
@@ -33,7 +34,16 @@ import numpy as np
 from ..mission import Mission, Obstacle, mission_to_dict, parse_mission
 from ..plan import BezierSegment, Plan, Trajectory
 from ..planner.braking import BrakingResult, braking_plan
-from ..planner.replan import State, join, replan_first, since, still_certified, until
+from ..planner.horizon import horizon_replan
+from ..planner.replan import (
+    ReplanResult,
+    State,
+    join,
+    replan_first,
+    since,
+    still_certified,
+    until,
+)
 from .context import FlightContext
 from .worker import PlanningWorker, WorkerDied
 
@@ -54,6 +64,9 @@ BRAKE_SETTLE = 0.3  # sim s after the last drone is at rest in the braking plan:
 BRAKE_HOLD = 2.0  # sim s the braking plan holds the stops after that (the stream runs on)
 DRIFT_QUIET = 1.0  # mission s after a drift replan before the same drone may trigger another
 DIED = "the planning process died"
+#: periods a receding-horizon piece holds the drones at rest past its end, waiting for the next
+#: piece (``planner.horizon``): if none comes, the flight ends there, at rest, not arrived
+HORIZON_HOLD = 10
 WORKER_WAIT = 3.0  # wall s the rehearsal waits for the planning worker to be up
 
 
@@ -130,13 +143,23 @@ def replan_job(*args: Any, ready_in: list[float] | None = None, **kwargs: Any) -
     if ready_in is not None:
         now = time.monotonic()
         kwargs["ready_by"] = [now + s for s in ready_in]
-    r = replan_first(*args, **kwargs)
+    r = _replan_first(*args, **kwargs)
     return Replanned(r.plan, r.t_switch, r.piece.reason)
 
 
 def rehearsal_job(*args: Any, **kwargs: Any) -> None:
     """A replan timed and thrown away (:meth:`Replanner._rehearse`)."""
-    replan_first(*args, **kwargs)
+    _replan_first(*args, **kwargs)
+
+
+def _replan_first(mission: Mission, *args: Any, **kwargs: Any) -> ReplanResult:
+    """:func:`~gcs_bezier.planner.replan.replan_first`; with ``planner.horizon`` every replan
+    plans a horizon ahead (:func:`~gcs_bezier.planner.horizon.horizon_replan`), each piece
+    held at rest :data:`HORIZON_HOLD` periods past its end for the next one."""
+    cfg = mission.planner.horizon
+    if cfg is not None:
+        kwargs["planner"] = functools.partial(horizon_replan, hold=HORIZON_HOLD * cfg.period)
+    return replan_first(mission, *args, **kwargs)
 
 
 def braking_job(*args: Any, **kwargs: Any) -> BrakingResult:
@@ -175,6 +198,9 @@ class Replanner:
         self._back: dict[str, tuple[float, float, float]] = {}  # back, at rest there
         self._order = [d.id for d in ctx.mission.drones]
         self.running = False  # run() is on: a loss can be replanned for
+        #: planner.horizon: mission time of the next periodic replan (None: none, or the
+        #: plan flown ends at the goals)
+        self._next_horizon: float | None = None
         self._wake = asyncio.Event()
 
     def add(self, obstacles: list[Obstacle]) -> None:
@@ -243,6 +269,9 @@ class Replanner:
     async def run(self) -> None:
         """Until the flight holds (cancelled at its end)."""
         pending = list(self.instants)
+        horizon = self.ctx.mission.planner.horizon
+        if horizon is not None and not self._at_goals():
+            self._next_horizon = horizon.period
         self.running = True
         try:
             await self._rehearse()
@@ -273,6 +302,9 @@ class Replanner:
                 continue
             if now is not None and self._drifts:
                 await self._replan_drifts(now)
+                continue
+            if now is not None and self._next_horizon is not None and now >= self._next_horizon:
+                await self._replan_horizon(now)
                 continue
             self._wake.clear()
             with contextlib.suppress(TimeoutError):
@@ -390,6 +422,30 @@ class Replanner:
         if not await self._replan(label, head, now, RestStates(back), kind="back"):
             ctx.say(f"{head}: too near the plan's end; it holds where it is")
 
+    async def _replan_horizon(self, now: float) -> None:
+        """``planner.horizon``: the next piece, a period after the last one, from the plan
+        flown; not found, the plan flown is kept (it ends at rest) and the next period tries
+        again; once the plan ends at the goals, no more."""
+        cfg = self.ctx.mission.planner.horizon
+        assert cfg is not None and self._next_horizon is not None
+        self._next_horizon = max(self._next_horizon + cfg.period, now)
+        await self._replan(
+            "horizon", f"the horizon's replan at t = {now:.2f} s", now, kind="period"
+        )
+        if self._at_goals():
+            self._next_horizon = None
+
+    def _at_goals(self) -> bool:
+        """Whether the plan flown ends every flying drone at its goal."""
+        ctx = self.ctx
+        if ctx.plan is None:
+            return False
+        return all(
+            float(np.linalg.norm(ctx.plan.trajectory(d.id).position(ctx.plan.t_end)
+                                 - np.asarray(d.goal.position))) <= 1e-6
+            for d in ctx.mission.drones
+        )  # fmt: skip
+
     def _flying(self, plan: Plan) -> Plan:
         """``plan`` without the released drones: what is replanned and checked."""
         if not self.released:
@@ -452,15 +508,55 @@ class Replanner:
             ctx.say(f"{head}, too near the plan's end: not replanned")
             return False
         started = time.monotonic()
-        if states is None and await self._kept(names, head, now, t_switch, mission_plan):
+        periodic = kind == "period"  # the plan flown is certified: it is being extended
+        if (
+            states is None
+            and not periodic
+            and await self._kept(names, head, now, t_switch, mission_plan)
+        ):
             return True
-        # a failed try, then a switch later (a local planner, other directions), as much
-        # later as a try takes; only instants that leave the plan half a second
+        result = await self._plan_switches(mission_plan, t_switch, now, states)
+        fail = self._keep_flying if periodic else self._brake
+        if result is None:
+            ctx.log.write("replan", None, appeared=names, t_switch=t_switch, ok=False, why=DIED)
+            await fail(names, f"{head}: no certified replan ({DIED})")
+            return True
+        t_switch = result.t_switch
+        self.last_duration = time.monotonic() - started
+        ms = 1000 * self.last_duration
+        if result.plan is None:
+            why = result.reason or "no certified plan"
+            ctx.log.write("replan", None, appeared=names, t_switch=t_switch, ok=False, why=why)
+            await fail(names, f"{head}: no certified replan ({why})")
+            return True
+        tail = since(result.plan, t_switch)
+        full = self._joined(ctx.plan, tail, ctx.mission_start + t_switch)
+        if not ctx.stream.switch(full, ctx.mission_start + t_switch):
+            ctx.log.write("replan", None, appeared=names, t_switch=t_switch, ok=False, ms=ms)
+            late = f"the replan took {ms:.0f} ms, past its switch at t = {t_switch:.2f} s"
+            await fail(names, f"{head}: no certified replan in time ({late})")
+            return True
+        self.replans += 1
+        self._switched("replan", full, names, now, t_switch, ms, cause=kind)
+        ctx.say(f"replanned: {head}; certified in {ms:.0f} ms, switched at t = {t_switch:.2f} s")
+        return True
+
+    async def _plan_switches(
+        self,
+        mission_plan: Plan,
+        t_switch: float,
+        now: float,
+        states: Callable[[float], Mapping[str, State]] | None,
+    ) -> Replanned | None:
+        """The replan job in the worker from ``t_switch``: a failed try, then a switch later (a
+        local planner, other directions), as much later as a try takes; only instants that
+        leave the plan half a second. None: the worker died."""
+        ctx = self.ctx
         expected = self.last_duration or ctx.plan_seconds
         step = max(RETRY_STEP, RETRY_FACTOR * ctx.config.speed_factor * expected)
         switches = [t_switch + step * k for k in range(RETRIES + 1)]
         switches = [t for t in switches if t <= mission_plan.t_end - 0.5] or [t_switch]
-        result = await self._job(
+        return await self._job(
             replan_job,
             ctx.mission,
             mission_plan,
@@ -470,29 +566,6 @@ class Replanner:
             tracking_tolerance=ctx.tracking_tolerance,
             known_at=now,
         )
-        if result is None:
-            ctx.log.write("replan", None, appeared=names, t_switch=t_switch, ok=False, why=DIED)
-            await self._brake(names, f"{head}: no certified replan ({DIED})")
-            return True
-        t_switch = result.t_switch
-        self.last_duration = time.monotonic() - started
-        ms = 1000 * self.last_duration
-        if result.plan is None:
-            why = result.reason or "no certified plan"
-            ctx.log.write("replan", None, appeared=names, t_switch=t_switch, ok=False, why=why)
-            await self._brake(names, f"{head}: no certified replan ({why})")
-            return True
-        tail = since(result.plan, t_switch)
-        full = self._joined(ctx.plan, tail, ctx.mission_start + t_switch)
-        if not ctx.stream.switch(full, ctx.mission_start + t_switch):
-            ctx.log.write("replan", None, appeared=names, t_switch=t_switch, ok=False, ms=ms)
-            late = f"the replan took {ms:.0f} ms, past its switch at t = {t_switch:.2f} s"
-            await self._brake(names, f"{head}: no certified replan in time ({late})")
-            return True
-        self.replans += 1
-        self._switched("replan", full, names, now, t_switch, ms, cause=kind)
-        ctx.say(f"replanned: {head}; certified in {ms:.0f} ms, switched at t = {t_switch:.2f} s")
-        return True
 
     def _switched(
         self,
@@ -522,6 +595,11 @@ class Replanner:
             planner=self.worker.last_where,
             **extra,
         )
+
+    async def _keep_flying(self, names: str, head: str) -> None:
+        """A periodic horizon replan not found: the plan flown stays (certified, it stops the
+        drones at rest); the next period tries again."""
+        self.ctx.say(f"{head}; the plan flown is kept: it stops the drones at rest")
 
     async def _brake(self, names: str, head: str) -> None:
         """No certified replan in time (``head`` says why): switch to a certified braking plan
