@@ -51,8 +51,9 @@ def extract(rev: str, into: Path) -> None:
     ).stdout
     tar = into / "rev.tar"
     tar.write_bytes(archive)
-    with tarfile.open(tar) as t:
-        t.extractall(into, filter="data")
+    with tarfile.open(tar) as t:  # our own archive; the filter exists from Python 3.11.4
+        kw = {"filter": "data"} if hasattr(tarfile, "data_filter") else {}
+        t.extractall(into, **kw)  # type: ignore[arg-type]
     (into / "gcs_bezier").rename(into / OLD)
 
 
