@@ -9,6 +9,7 @@ space, from that iterate to the row's hyperplane; that is what ``select`` compar
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -123,18 +124,11 @@ class RowSet:
     def entries(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(row, column, value)`` of the selected rows' coefficients over ``[z, slack]``, row
         ``r`` being ``idx[r]``; every drone block of a row is written in full."""
-        n_d, d, nz = self.shape
+        nz = self.shape[2]
         parts = [self._separation_entries(idx)]
-        offset = self.sep.size
-        for b in self.bounds:
-            kb = b.coef.shape[1]
-            r = np.flatnonzero((idx >= offset) & (idx < offset + b.size))
-            if len(r):
-                g, k = np.divmod(idx[r] - offset, kb)
-                cols = ((b.drone[g] * d + b.axis[g]) * nz)[:, None] + np.arange(nz)
-                parts.append((np.repeat(r, nz), cols.ravel(), b.coef[g, k].ravel()))
-            offset += b.size
-        r = np.flatnonzero(idx == offset)  # slack >= 0
+        for r, cols, coef in self._bound_selection(idx):
+            parts.append((np.repeat(r, nz), cols.ravel(), coef.ravel()))
+        r = np.flatnonzero(idx == self.sep.size + self.block.size)  # slack >= 0
         parts.append((r, np.full(len(r), self.n_cols - 1), np.ones(len(r))))
         rows, cols, vals = zip(*parts, strict=True)
         return np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
@@ -189,17 +183,25 @@ class RowSet:
         if len(idx) == len(self.lower) and size * self.n_cols <= DENSE_BLOCK:
             out[offset : offset + size, :-1] = self.block.matrix()  # every row: as written
         else:
-            for b in self.bounds:
-                kb = b.coef.shape[1]
-                r = np.flatnonzero((idx >= offset) & (idx < offset + b.size))
-                if len(r):
-                    g, k = np.divmod(idx[r] - offset, kb)
-                    cols = ((b.drone[g] * d + b.axis[g]) * nz)[:, None] + np.arange(nz)
-                    out[r[:, None], cols] = b.coef[g, k]
-                offset += b.size
-        offset = self.sep.size + size
-        out[idx == offset, -1] = 1.0
+            for r, cols, coef in self._bound_selection(idx):
+                out[r[:, None], cols] = coef
+        out[idx == offset + size, -1] = 1.0
         return out, self.lower[idx], self.upper[idx]
+
+    def _bound_selection(
+        self, idx: np.ndarray
+    ) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """Per bound order, of the selected rows ``idx``: the positions ``r`` of its rows, their
+        columns and their coefficients (both ``(len(r), nz)``, the row's drone axis block)."""
+        _, d, nz = self.shape
+        offset = self.sep.size
+        for b in self.bounds:
+            r = np.flatnonzero((idx >= offset) & (idx < offset + b.size))
+            if len(r):
+                g, k = np.divmod(idx[r] - offset, b.coef.shape[1])
+                cols = ((b.drone[g] * d + b.axis[g]) * nz)[:, None] + np.arange(nz)
+                yield r, cols, b.coef[g, k]
+            offset += b.size
 
     def sparse(self, idx: np.ndarray):
         """:meth:`dense` as a ``scipy.sparse`` CSC matrix, never written out densely, with the
