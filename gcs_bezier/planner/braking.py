@@ -53,6 +53,7 @@ import numpy as np
 from ..checker import CheckReport, check_plan
 from ..mission import MAX_DEGREE, Mission, MissionError, mission_to_dict, parse_mission
 from ..plan import BezierSegment, Plan, Trajectory
+from .numbers import floats
 from .replan import State, join, since, state_at, world_at
 
 __all__ = ["BrakingResult", "Stop", "braking_duration", "braking_piece", "braking_plan"]
@@ -222,13 +223,9 @@ def _stop_world(
     zero = [0.0] * int(mission.dims)
     for d in data["drones"]:
         p, v, a = state_at(joined.trajectory(d["id"]), t_check)
-        d["start"] = {"position": _floats(p), "velocity": _floats(v), "acceleration": _floats(a)}
-        d["goal"] = {"position": _floats(where[d["id"]]), "velocity": zero, "acceleration": zero}
+        d["start"] = {"position": floats(p), "velocity": floats(v), "acceleration": floats(a)}
+        d["goal"] = {"position": floats(where[d["id"]]), "velocity": zero, "acceleration": zero}
     return parse_mission(data, f"<{data['name']}>")
-
-
-def _floats(x: np.ndarray) -> list[float]:
-    return [float(v) for v in np.asarray(x, dtype=float).ravel()]
 
 
 def _pt(x: np.ndarray) -> str:

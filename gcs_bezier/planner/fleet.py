@@ -24,6 +24,7 @@ from ..checker import CheckReport, check_plan
 from ..mission import Mission, MissionError, Obstacle, parse_constraints
 from ..plan import BezierSegment, Certified, Plan, Trajectory
 from .basis import make_basis
+from .numbers import stat
 from .pieces import make_library
 from .scp import FleetProblem, FleetQP, Iterate
 
@@ -369,11 +370,11 @@ def plan_mission(
     stats.update(
         {
             "duration": round(it.duration, 6),
-            "min_separation": _finite(report.min_separation),
-            "min_obstacle_clearance": _finite(report.min_obstacle_clearance),
+            "min_separation": stat(report.min_separation),
+            "min_obstacle_clearance": stat(report.min_obstacle_clearance),
             "certified": bool(report.ok),
             "cost": round(it.cost, 6),
-            "hull_margin": _finite(qp.hull_margins(it.control_points, it.duration)),
+            "hull_margin": stat(qp.hull_margins(it.control_points, it.duration)),
         }
     )
     stats.update(
@@ -390,10 +391,6 @@ def _warm_start(qp: FleetQP, initial: Plan, duration: float) -> None:
     tau = np.linspace(0.0, 1.0, 2 * basis.segments * (basis.degree + 1))
     pts = np.stack([initial.trajectory(i).position(tau * duration) for i in qp.p.ids])
     qp.warm_start(tau, pts[..., : qp.p.dims], duration)
-
-
-def _finite(x: float) -> float | None:
-    return round(float(x), 6) if np.isfinite(x) else None
 
 
 def _iterate_stats(it: Iterate | None, qp: FleetQP) -> dict[str, Any]:

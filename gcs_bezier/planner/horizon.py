@@ -55,6 +55,7 @@ from ..checker import CheckReport, check_plan
 from ..mission import Mission, MissionError, Obstacle, mission_to_dict, parse_mission
 from ..plan import BezierSegment, Plan, Trajectory
 from .fleet import PlanResult, plan_mission
+from .numbers import floats, stat
 from .replan import ReplanResult, State, join, state_at, world_at
 
 __all__ = [
@@ -204,9 +205,9 @@ def horizon_mission(
     zero = [0.0] * int(world.dims)
     for d in data["drones"]:
         p, v, a = states[d["id"]]
-        d["start"] = {"position": _floats(p), "velocity": _floats(v), "acceleration": _floats(a)}
+        d["start"] = {"position": floats(p), "velocity": floats(v), "acceleration": floats(a)}
         if not final:
-            d["goal"] = {"position": _floats(ends[d["id"]]), "velocity": zero, "acceleration": zero}
+            d["goal"] = {"position": floats(ends[d["id"]]), "velocity": zero, "acceleration": zero}
     return parse_mission(data, f"<{data['name']}>")
 
 
@@ -485,8 +486,8 @@ def _finish(
         },
         "solve_time_s": round(sum(times), 6),
         "duration": round(plan.t_end, 6),
-        "min_separation": _finite(report.min_separation),
-        "min_obstacle_clearance": _finite(report.min_obstacle_clearance),
+        "min_separation": stat(report.min_separation),
+        "min_obstacle_clearance": stat(report.min_obstacle_clearance),
         "certified": bool(report.ok),
     }
     if not report.ok:
@@ -509,14 +510,6 @@ def _all_at_goal(world: Mission, ends: Mapping[str, np.ndarray]) -> bool:
         float(np.linalg.norm(ends[d.id] - np.asarray(d.goal.position))) <= AT_GOAL
         for d in world.drones
     )
-
-
-def _finite(x: float) -> float | None:
-    return round(float(x), 6) if math.isfinite(x) else None
-
-
-def _floats(x: np.ndarray) -> list[float]:
-    return [float(v) for v in np.asarray(x, dtype=float).ravel()]
 
 
 def _pt(x: np.ndarray) -> str:

@@ -25,6 +25,7 @@ from ..checker import check_plan
 from ..mission import Mission, mission_to_dict, parse_mission
 from ..plan import BezierSegment, Plan, Trajectory
 from .fleet import PlanResult, plan_mission
+from .numbers import floats
 
 __all__ = [
     "ReplanResult",
@@ -220,7 +221,7 @@ def from_switch(
     given = states or {}
     for d in data["drones"]:
         p, v, a = given.get(d["id"]) or state_at(plan.trajectory(d["id"]), t_switch)
-        d["start"] = {"position": _floats(p), "velocity": _floats(v), "acceleration": _floats(a)}
+        d["start"] = {"position": floats(p), "velocity": floats(v), "acceleration": floats(a)}
     return parse_mission(data, f"<{data['name']}>")
 
 
@@ -236,7 +237,3 @@ def still_certified(
     at ``known_at``: then nothing needs replanning (a new obstacle out of everyone's way)."""
     world = from_switch(mission, plan, t_switch, known_at=known_at)
     return check_plan(since(plan, t_switch), world, tracking_tolerance=tracking_tolerance).ok
-
-
-def _floats(x: np.ndarray) -> list[float]:
-    return [float(v) for v in np.asarray(x, dtype=float).ravel()]

@@ -34,6 +34,7 @@ from ...plan import Certified
 from ..basis import cost_matrices, cost_value
 from ..directions import _perpendicular
 from ..fleet import PlanResult, _precheck, _to_plan, build_problem
+from ..numbers import stat
 from ..scp import FleetProblem, Iterate, _obstacle_points
 
 EPS = 1e-12  # a row coefficient below this is zero (the row is a constant)
@@ -440,8 +441,8 @@ def finish(setup: Setup, z: np.ndarray, info: dict[str, Any], t0: float) -> Plan
         | {
             "duration": round(setup.duration, 6),
             "cost": round(cost, 6),
-            "min_separation": _finite(report.min_separation),
-            "min_obstacle_clearance": _finite(report.min_obstacle_clearance),
+            "min_separation": stat(report.min_separation),
+            "min_obstacle_clearance": stat(report.min_obstacle_clearance),
             # how far the plan goes inside R (0 when it keeps R), by the exact checker
             "separation_violation": round(max(0.0, required - report.min_separation), 9),
             "certified": bool(report.ok),
@@ -454,7 +455,3 @@ def finish(setup: Setup, z: np.ndarray, info: dict[str, Any], t0: float) -> Plan
     elif not info["converged"]:
         stats["note"] = f"the solver did not converge ({info['solver_status']})"
     return PlanResult(plan, report, bool(report.ok), reason, [], stats)
-
-
-def _finite(x: float) -> float | None:
-    return round(float(x), 6) if np.isfinite(x) else None
