@@ -58,7 +58,16 @@ from .plot import (
     sample_plan,
     style_top_view,
 )
-from .report_replans import Switch, draw_obstacles, draw_switches, final_plan, switches
+from .report_replans import (
+    LostRegion,
+    Switch,
+    draw_lost_regions,
+    draw_obstacles,
+    draw_switches,
+    final_plan,
+    lost_regions,
+    switches,
+)
 from .streaming import mission_times
 
 __all__ = [
@@ -142,6 +151,7 @@ class FlightReport:
     first_plan: Plan | None = None  # the plan before the first switch in flight, if any
     switches: list[Switch] = field(default_factory=list)  # the replans flown (report_replans)
     world: Any = None  # the mission file read (its obstacles), if one was
+    lost: list[LostRegion] = field(default_factory=list)  # drones lost in flight, their regions
     legs: list[Any] = field(default_factory=list)  # a resumed flight's legs (report_legs.Leg)
 
     @property
@@ -184,6 +194,12 @@ class FlightReport:
                                           "are sim seconds from the last setpoint)"))  # fmt: skip
         rows += self.budget_rows()
         rows.append(self.separation_row(lambda t: f"t = {t:.2f} s"))
+        rows += [
+            (f"{g.drone} lost", f"released to its failsafe; region a {g.shape} of {g.radius:.2f} m "
+             f"about ({', '.join(f'{c:.1f}' for c in g.center)}), the others kept "
+             f"{g.keep_out:.2f} m from its centre")
+            for g in self.lost
+        ]  # fmt: skip
         out = table(rows)
         out.append("per drone (measured from telemetry, fleet frame):")
         for tr in self.tracks:
@@ -423,6 +439,7 @@ def _analyse(d: Path, rows: list[dict[str, Any]], mission_path: str | None) -> F
         first_plan=first if plan is not first else None,
         switches=switches(rows, since),
         world=world,
+        lost=lost_regions(rows, since),
     )
 
 
@@ -610,6 +627,7 @@ def draw_report(rep: FlightReport, path: str | os.PathLike[str]) -> None:
     if rep.world is not None:
         draw_obstacles(ax, rep.world, rep.mission_start, rep.switches)
         draw_geofence(ax, rep.world.geofence)
+    draw_lost_regions(ax, rep.lost)
     if rep.first_plan is not None:  # what was planned before the replans, faint
         f = sample_plan(rep.first_plan)
         _lines(ax, f.pos[:, :, 1], f.pos[:, :, 0], colours, linewidths=0.8, linestyles=":",

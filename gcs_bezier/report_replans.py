@@ -15,7 +15,16 @@ from matplotlib.patches import Circle
 
 from .plan import Plan, PlanFormatError
 
-__all__ = ["Switch", "draw_obstacles", "draw_switches", "final_plan", "switches"]
+__all__ = [
+    "LostRegion",
+    "Switch",
+    "draw_lost_regions",
+    "draw_obstacles",
+    "draw_switches",
+    "final_plan",
+    "lost_regions",
+    "switches",
+]
 
 _SWITCH = "#6a3d9a"  # the replan markers (purple: neither a drone's colour nor "bad" red)
 _BRAKE = "#b15928"
@@ -31,6 +40,57 @@ class Switch:
     appeared: str  # what the switch was for (obstacle ids)
     ms: float | None  # wall ms the planner took
     known_at: float | None  # plan time the obstacles became known, if logged
+
+
+@dataclass(frozen=True)
+class LostRegion:
+    """A drone lost in flight (``on_link_loss: replan``): its failsafe region (fleet frame),
+    the keep-out radius the others were replanned with (region + R), and where the model had
+    it start and stop."""
+
+    drone: str
+    shape: str  # "sphere" or "cylinder"
+    center: tuple[float, ...]
+    radius: float
+    keep_out: float
+    start: tuple[float, ...]
+    stop: tuple[float, ...]
+
+
+def lost_regions(rows: list[dict[str, Any]], since: float) -> list[LostRegion]:
+    """The failsafe regions logged after log time ``since`` (``lost_region`` records)."""
+    return [
+        LostRegion(
+            drone=str(r.get("drone", "?")),
+            shape=str(r.get("shape", "sphere")),
+            center=tuple(float(x) for x in r["center"]),
+            radius=float(r["radius"]),
+            keep_out=float(r.get("keep_out", r["radius"])),
+            start=tuple(float(x) for x in r.get("start", r["center"])),
+            stop=tuple(float(x) for x in r.get("stop", r["center"])),
+        )
+        for r in rows
+        if r["kind"] == "lost_region" and float(r["t"]) >= since
+    ]
+
+
+def draw_lost_regions(ax: Axes, regions: list[LostRegion]) -> None:
+    """Each lost drone's failsafe region on the top view (hatched), the others' keep-out
+    circle about it (dotted) and the modelled path from its last position to its stop."""
+    for reg in regions:
+        at = (reg.center[1], reg.center[0])
+        ax.add_patch(Circle(at, reg.radius, fc="none", ec=_BRAKE, hatch="///", lw=0.8, zorder=2))
+        ax.add_patch(Circle(at, reg.keep_out, fc="none", ec=_BRAKE, ls=":", lw=0.8, zorder=2))
+        ax.plot([reg.start[1], reg.stop[1]], [reg.start[0], reg.stop[0]], color=_BRAKE, lw=1.0)
+        ax.annotate(
+            f"{reg.drone} lost: failsafe region",
+            at,
+            xytext=(0, -10),
+            textcoords="offset points",
+            fontsize=7,
+            color=_BRAKE,
+            ha="center",
+        )
 
 
 def switches(rows: list[dict[str, Any]], since: float) -> list[Switch]:

@@ -1,10 +1,11 @@
-"""``on_link_loss: replan`` end to end against sitl_mock (PX4, loopback): three drones fly
-north in parallel lanes 4.5 m apart, the middle one 6 m ahead of the others; its link is cut
-early in the mission. It is released to its own failsafe, and the others, whose lanes pass
-beside where it stops, are replanned around its failsafe region and fly on to their goals.
-With the link back (``on_link_return: resume``) it is taken back and replanned to its goal
-too. Everything asserted about the flights comes from the mock's ground truth, besides the
-log's records of the replans."""
+"""``on_link_loss: replan`` end to end against sitl_mock (PX4 and ArduCopter, loopback): three
+drones fly north in parallel lanes 4.5 m apart, the middle one 6 m ahead of the others; its
+link is cut early in the mission. It is released to its own failsafe, and the others, whose
+lanes pass beside where it stops, are replanned around its failsafe region and fly on to
+their goals. With the link back (``on_link_return: resume``) it is taken back and replanned
+to its goal too. On ArduCopter (GUID_TIMEOUT 3 s: a larger region) the lanes are wider and
+the flight slower. Everything asserted about the flights comes from the mock's ground truth,
+besides the log's records of the replans."""
 
 from __future__ import annotations
 
@@ -20,8 +21,9 @@ import numpy as np
 from flights import FAST, ORIGIN, config, example_data, run
 
 from gcs_bezier.mission import parse_mission
+from gcs_bezier.report import make_report
 from gcs_bezier.service import FlightService, Outcome
-from sitl_mock import MockFleet, free_port_block
+from sitl_mock import MockFleet, free_port_block, min_separation
 
 #: replans' switch leads are wall time times the speed factor (tests/test_fly_replan.py)
 SPEED = 2.0
@@ -32,17 +34,27 @@ CUT_AT = 3.0  # s of the mission's plan (of 14) when the middle drone's link is 
 LOST = 2  # the middle drone's system id (d2)
 
 
-def _lanes_mission(port: int, duration: float, **policy: str) -> tuple[Any, list[Any]]:
-    """The three lanes (``duration`` s: room to detour), the mock spawning each drone under
-    its start (a vertical climb)."""
+def _lanes_mission(
+    port: int,
+    duration: float,
+    lane: float = LANE,
+    ahead: float = AHEAD,
+    tcp: bool = False,
+    **policy: str,
+) -> tuple[Any, list[Any]]:
+    """The three lanes ``lane`` m apart, the middle one ``ahead`` m ahead (``duration`` s:
+    room to detour), the mock spawning each drone under its start (a vertical climb);
+    ``tcp``: ArduPilot SITL's TCP links (on ``port + 10 i``), else UDP (``port + i``)."""
     data = example_data(port, 3)
     data["name"] = "lanes"
     data["planner"] = {**data["planner"], "duration": duration}
     spawn = []
-    for d, east in zip(data["drones"], (-LANE, 0.0, LANE), strict=True):
-        north = -7.0 + (AHEAD if east == 0.0 else 0.0)
+    for i, (d, east) in enumerate(zip(data["drones"], (-lane, 0.0, lane), strict=True)):
+        north = -7.0 + (ahead if east == 0.0 else 0.0)
         d["start"] = {"position": [north, east, -5.0]}
         d["goal"] = {"position": [north + LENGTH, east, -5.0]}
+        if tcp:
+            d["link"] = f"tcp://127.0.0.1:{port + 10 * i}"
         spawn.append((north, east))
     return parse_mission({**data, "on_link_loss": "replan", **policy}), spawn
 
@@ -57,22 +69,31 @@ class Flown:
     rows: list[Any]
     t_cut: float
     switched: float  # sim s the mission clock passed the first replan's switch instant
+    end: list[tuple[bool, str]]  # each vehicle's (armed, mode) at the end of the flight
 
     def replans(self, cause: str) -> list[dict[str, Any]]:
         return [x for x in self.log if x.get("kind") == "replan" and x.get("cause") == cause]
 
 
 async def _fly(
-    tmp_path: Path, mission: Any, spawn: list[Any], outage: float, px4: dict, cut_at: float
+    tmp_path: Path,
+    mission: Any,
+    spawn: list[Any],
+    outage: float,
+    params: dict,
+    cut_at: float,
+    flavor: str = "px4",
 ) -> Flown:
-    """Fly ``mission`` with the vehicles' parameters ``px4``, cutting d2's link at ``cut_at``
-    s of the mission's plan for ``outage`` sim s."""
+    """Fly ``mission`` on ``flavor`` vehicles with the parameters ``params``, cutting d2's
+    link at ``cut_at`` s of the mission's plan for ``outage`` sim s."""
     lines: list[str] = []
-    fast = {**FAST, "spawn": spawn}
+    fast: dict[str, Any] = {**FAST, "spawn": spawn}
+    if flavor == "ardupilot":
+        fast.update(flavor="ardupilot", transport="tcp")
     async with MockFleet(3, speed_factor=SPEED, base_port=port_of(mission), origin=ORIGIN,
                          **fast) as fleet:  # fmt: skip
         for v in fleet.vehicles:
-            v.params.update(px4)
+            v.params.update(params)
         rec = fleet.record(rate=50)
         service = FlightService(mission, config(SPEED, log_dir=tmp_path), say=lines.append)
         flight = asyncio.create_task(service.run())
@@ -88,9 +109,10 @@ async def _fly(
         result = await flight
         watch.cancel()
         rec.close()
+        end = [(v.armed, v.mode) for v in fleet.vehicles]
     log = [json.loads(x) for x in (tmp_path / "flight.jsonl").read_text().splitlines()]
     assert switched, ("the mission clock never reached a replan's switch", lines[-8:])
-    return Flown(result, lines, log, rec.rows, t_cut, switched[0])
+    return Flown(result, lines, log, rec.rows, t_cut, switched[0], end)
 
 
 def port_of(mission: Any) -> int:
@@ -133,6 +155,11 @@ def test_a_drone_lost_mid_flight_the_others_replanned_around_it_arrive(tmp_path:
         assert region["shape"] == "cylinder"
         _assert_at_goals(mission, f.rows, (1, 3))
         _assert_separated(f.rows, mission, f.t_cut, math.inf, f.switched, region)
+        # the report names the loss and draws the region
+        rep, summary = make_report(tmp_path)
+        assert [g.drone for g in rep.lost] == ["d2"] and rep.lost[0].radius == region["radius"]
+        assert any(line.startswith("d2 lost") and "cylinder" in line for line in summary)
+        assert (tmp_path / "report.png").stat().st_size > 10_000
 
     run(main(), timeout=90.0)
 
@@ -156,6 +183,54 @@ def test_a_lost_drone_heard_again_is_replanned_back_in_and_arrives(tmp_path: Pat
         _assert_at_goals(mission, f.rows, (1, 2, 3))
         assert all(s.stage == "done" for s in f.result.drones.values()), f.result.drones
         _assert_separated(f.rows, mission, f.t_cut, f.t_cut + outage, f.switched, region)
+
+    run(main(), timeout=90.0)
+
+
+def test_an_ardupilot_drone_lost_mid_flight_the_others_replanned_around_it_arrive(
+    tmp_path: Path,
+) -> None:
+    """ArduCopter (its SITL's TCP links), d2 silent to the end. Its GUIDED setpoints time out
+    after GUID_TIMEOUT (default 3 s, read in preflight): the target is advanced by its
+    velocity and acceleration for that long, then it stops about it and hovers in GUIDED; a
+    GCS failsafe may land it, so its region is a vertical cylinder. Three times PX4's
+    timeout makes a larger region: the lanes are 6 m apart (of 4.5) and the flight slower (18
+    s of 14), d2 5 m ahead (of 6), so that its region, about 3.7 m in radius (+ R + e: 6.7 m
+    from its centre) reaches over the others' lanes, which detour outward about it, but not
+    over their goals or where they are at the switch (both ~8.7 m from it). The others arrive, R
+    from each other and from d2's true path from the switch on; d2, never commanded again,
+    still hovers armed in GUIDED where its timeout stopped it."""
+    lane = 6.0
+
+    async def main() -> None:
+        mission, spawn = _lanes_mission(
+            free_port_block(3, step=10), 18.0, lane=lane, ahead=5.0, tcp=True
+        )
+        f = await _fly(tmp_path, mission, spawn, 60.0 * SPEED, {}, CUT_AT, "ardupilot")
+        assert f.result.outcome is Outcome.NOT_ARRIVED, (f.result.reason, f.lines[-8:])
+        assert "d2: link lost in flight" in f.result.reason
+        assert f.result.drones["d2"].stage == "link lost"
+        sent = {d: s.setpoints for d, s in f.result.drones.items()}
+        assert sent["d2"] < 0.7 * min(sent["d1"], sent["d3"]), sent
+        released = [x for x in f.lines if "d2: link lost: released to its own failsafe" in x]
+        assert released and "GUID_TIMEOUT 3" in released[0], f.lines
+        lost = f.replans("lost")
+        assert lost and lost[0]["ok"], [x for x in f.log if x.get("kind") == "replan"]
+        assert "plan" in lost[0], lost[0]  # a new plan for the others, not the one flown kept
+        region = next(x for x in f.log if x.get("kind") == "lost_region")
+        assert region["shape"] == "cylinder"
+        _assert_at_goals(mission, f.rows, (1, 3))
+        _assert_separated(f.rows, mission, f.t_cut, math.inf, f.switched, region)
+        r = float(mission.limits.safety_distance)
+        assert min_separation(f.rows, 3) >= r
+        # the detour, flown: each of the others strays outward of its lane, about the region
+        for k in (1, 3):
+            east = max(abs(x.east) for x in f.rows if x.sysid == k and x.t >= f.switched)
+            assert east > lane + 0.3, (k, east, region)
+        # d2 under its own failsafe to the end: armed, in GUIDED, not landed
+        assert f.end[LOST - 1] == (True, "GUIDED"), f.end
+        last = [x for x in f.rows if x.sysid == LOST][-1]
+        assert last.down < -4.0, last
 
     run(main(), timeout=90.0)
 
