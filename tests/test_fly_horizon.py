@@ -50,9 +50,11 @@ def test_a_receding_horizon_flight_extends_its_plan_every_period(tmp_path: Path)
         assert max(short) > 1.0, short
         periodic = [x for x in log if x["kind"] == "replan" and x.get("cause") == "period"]
         assert len(periodic) >= 2 and all(x["ok"] for x in periodic), periodic
+        # planned a period apart (from each one's start), each switched in after its start
+        started = [x["known_at"] for x in periodic]
+        assert np.all(np.diff(started) >= HORIZON["period"] - 1e-3), started
         switches = [x["t_switch"] for x in periodic]
-        gaps = np.diff(switches)
-        assert np.all(gaps > 0.5 * HORIZON["period"]), switches  # a period apart, roughly
+        assert all(s > k for s, k in zip(switches, started, strict=True)), (switches, started)
         flown = service.plan
         assert flown is not None
         for t in switches:  # the flown plan: C2 across every switch

@@ -428,7 +428,7 @@ class Replanner:
         again; once the plan ends at the goals, no more."""
         cfg = self.ctx.mission.planner.horizon
         assert cfg is not None and self._next_horizon is not None
-        self._next_horizon = max(self._next_horizon + cfg.period, now)
+        self._next_horizon = now + cfg.period  # from this one's start: late ones do not bunch
         await self._replan(
             "horizon", f"the horizon's replan at t = {now:.2f} s", now, kind="period"
         )
