@@ -46,7 +46,12 @@ SPEED_BY_SIZE = {
     ("paper_ex1_two_drones", "px4"): 1.0,
     ("paper_ex1_two_drones", "ardupilot"): 1.0,
     ("swap50", "px4"): 1.0,
-    ("swap50", "ardupilot"): 1.0,
+    # at 1x on a slow hour of this machine the service's measured tracking of one of the 50
+    # ArduCopters reached e (0.60-0.63 m against 0.6 m; the fleet held) in 4 of 10 runs (the
+    # session's first revision: 1 of its 2), while the truth stayed at 0.32-0.34 m in the
+    # runs that finished: a measurement that lags under the receive path's load, not the
+    # flight; 3 of 3 passed at 0.75x
+    ("swap50", "ardupilot"): 0.75,
 }
 SPAWN_AT_START = ("swap16", "swap50")
 PULL_IN = 3.0  # m a vehicle is spawned inwards of one already below its start position
