@@ -48,9 +48,10 @@ SPEED_BY_SIZE = {
     ("swap50", "px4"): 1.0,
     # at 1x on a slow hour of this machine the service's measured tracking of one of the 50
     # ArduCopters reached e (0.60-0.63 m against 0.6 m; the fleet held) in 4 of 10 runs (the
-    # session's first revision: 1 of its 2), while the truth stayed at 0.32-0.34 m in the
-    # runs that finished: a measurement that lags under the receive path's load, not the
-    # flight; 3 of 3 passed at 0.75x
+    # session's first revision: 1 of its 2); in runs that finished, measured and true tracking
+    # agreed (0.29-0.39 m), so a held run most likely had a real excursion of one drone, e.g.
+    # in a stall of the loop the vehicles share with the service (one reported 0.25 s); 4 of
+    # 4 passed at 0.75x
     ("swap50", "ardupilot"): 0.75,
 }
 SPAWN_AT_START = ("swap16", "swap50")
