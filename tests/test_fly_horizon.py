@@ -9,7 +9,8 @@ import math
 from pathlib import Path
 
 import numpy as np
-from flights import FAST, ORIGIN, config, example_data, run
+import pytest
+from flights import FAST, ORIGIN, ardupilot_fleet, config, example_data, run
 
 from gcs_bezier.mission import parse_mission
 from gcs_bezier.plan import Plan
@@ -20,15 +21,29 @@ SPEED = 2.0  # replans in flight: their lead is wall time times the speed factor
 HORIZON = {"length": 4.0, "period": 1.5}
 
 
-def test_a_receding_horizon_flight_extends_its_plan_every_period(tmp_path: Path) -> None:
+@pytest.mark.parametrize("flavor", ["px4", "ardupilot"])
+def test_a_receding_horizon_flight_extends_its_plan_every_period(
+    tmp_path: Path, flavor: str
+) -> None:
+    """On both flavors' fitted vehicle models (ArduCopter over TCP, as its SITL serves)."""
+
     async def main() -> None:
         n = 3
-        port = free_port_block(n)
+        px4 = flavor == "px4"
+        port = free_port_block(n, step=1 if px4 else 10)
         data = example_data(port, n)
         data["planner"]["horizon"] = HORIZON
+        if not px4:
+            for i, d in enumerate(data["drones"]):
+                d["link"] = f"tcp://127.0.0.1:{port + 10 * i}"
         mission = parse_mission(data)
         lines: list[str] = []
-        async with MockFleet(n, speed_factor=SPEED, base_port=port, origin=ORIGIN, **FAST) as fleet:
+        fleet_cm = (
+            MockFleet(n, speed_factor=SPEED, base_port=port, origin=ORIGIN, **FAST)
+            if px4
+            else ardupilot_fleet(n, port, SPEED)
+        )
+        async with fleet_cm as fleet:
             rec = fleet.record(rate=50)
             service = FlightService(mission, config(SPEED, log_dir=tmp_path), say=lines.append)
             result = await service.run()

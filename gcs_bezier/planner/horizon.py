@@ -19,7 +19,8 @@ flown is never uncertified.
 fixed degree (eq. 18) is smoother than bang-bang, so a fraction of it is used (``REACH``,
 smaller fractions tried when the plan is not found). Candidates lie on the line from ``p`` to
 ``g`` and beside it (steps of 1.1 (R + 2e) to either side, horizontally), within that reach of
-``p``; the free one nearest ``g`` is taken, drones nearest their goals first. When every drone
+``p``; the free one nearest ``g`` is taken, drones nearest their goals first (a drone left no
+free candidate chooses first on the next try). When every drone
 can reach its goal, the goals are the terminal points and the plan is the last one (a shorter
 duration, :func:`reach_time` of the distances over the fraction, is tried first).
 
@@ -167,15 +168,41 @@ def terminal_points(
 ) -> dict[str, np.ndarray] | str:
     """Each drone's terminal rest point (module docstring) for a horizon of ``length`` s in
     ``world`` (budgeted, times from the switch), ``fraction`` of the reach; or why there is
-    none (a drone with no free candidate)."""
-    v_max, a_max = np.asarray(world.limits.v_max), np.asarray(world.limits.a_max)
-    step = float(world.limits.safety_distance) * (1.0 + 2.0 * MARGIN)
+    none. Drones nearest their goals choose first; a drone the earlier choices leave no free
+    candidate chooses first on the next try (a greedy order can box in the farthest one: slow
+    vehicles that reach little in a horizon, waiting where the others' new points crowd it)."""
     far = {
         d.id: float(np.linalg.norm(np.asarray(d.goal.position) - states[d.id][0]))
         for d in world.drones
     }
+    order = sorted(world.drones, key=lambda d: far[d.id])
+    why = ""
+    for _ in range(len(order)):
+        placed, stuck, reach = _place(world, states, length, fraction, order, far)
+        if stuck is None:
+            return placed
+        why = f"drone {stuck.id}: no free rest point within {reach:.3g} m of "
+        why += _pt(states[stuck.id][0])
+        if order[0] is stuck:
+            break
+        order = [stuck, *(d for d in order if d is not stuck)]
+    return why
+
+
+def _place(
+    world: Mission,
+    states: Mapping[str, State],
+    length: float,
+    fraction: float,
+    order: list[Any],
+    far: Mapping[str, float],
+) -> tuple[dict[str, np.ndarray], Any, float]:
+    """The drones' terminal points chosen in ``order``, each the free candidate nearest its
+    goal; the first drone left none (None: every one has its point) and its reach."""
+    v_max, a_max = np.asarray(world.limits.v_max), np.asarray(world.limits.a_max)
+    step = float(world.limits.safety_distance) * (1.0 + 2.0 * MARGIN)
     placed: dict[str, np.ndarray] = {}
-    for d in sorted(world.drones, key=lambda d: far[d.id]):
+    for d in order:
         p, g = np.asarray(states[d.id][0], float), np.asarray(d.goal.position, float)
         u = (g - p) / far[d.id] if far[d.id] > 0 else np.zeros_like(p)
         reach = fraction * reach_distance(u, v_max, a_max, length)
@@ -186,9 +213,9 @@ def terminal_points(
         )
         q = next(free, None)
         if q is None:
-            return f"drone {d.id}: no free rest point within {reach:.3g} m of {_pt(p)}"
+            return placed, d, reach
         placed[d.id] = q
-    return placed
+    return placed, None, 0.0
 
 
 def horizon_mission(
