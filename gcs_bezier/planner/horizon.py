@@ -64,6 +64,7 @@ __all__ = [
     "HorizonStep",
     "RecedingResult",
     "REACH",
+    "ends_at_goals",
     "first_horizon",
     "horizon_mission",
     "horizon_replan",
@@ -529,6 +530,14 @@ def _start(mission: Mission, drone: str) -> State:
         np.asarray(st.position, float),
         np.asarray(st.velocity, float),
         np.asarray(st.acceleration, float),
+    )
+
+
+def ends_at_goals(mission: Mission, plan: Plan) -> bool:
+    """Whether ``plan`` ends every drone of ``mission`` at its goal: its last piece was the
+    last (a receding flight plans no more)."""
+    return _all_at_goal(
+        mission, {d.id: plan.trajectory(d.id).position(plan.t_end) for d in mission.drones}
     )
 
 

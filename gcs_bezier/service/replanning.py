@@ -34,7 +34,7 @@ import numpy as np
 from ..mission import Mission, Obstacle, mission_to_dict, parse_mission
 from ..plan import BezierSegment, Plan, Trajectory
 from ..planner.braking import BrakingResult, braking_plan
-from ..planner.horizon import horizon_replan
+from ..planner.horizon import ends_at_goals, horizon_replan
 from ..planner.replan import (
     ReplanResult,
     State,
@@ -438,13 +438,7 @@ class Replanner:
     def _at_goals(self) -> bool:
         """Whether the plan flown ends every flying drone at its goal."""
         ctx = self.ctx
-        if ctx.plan is None:
-            return False
-        return all(
-            float(np.linalg.norm(ctx.plan.trajectory(d.id).position(ctx.plan.t_end)
-                                 - np.asarray(d.goal.position))) <= 1e-6
-            for d in ctx.mission.drones
-        )  # fmt: skip
+        return ctx.plan is not None and ends_at_goals(ctx.mission, ctx.plan)
 
     def _flying(self, plan: Plan) -> Plan:
         """``plan`` without the released drones: what is replanned and checked."""
