@@ -28,7 +28,12 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 
-__all__ = ["StallFreeClock", "stall_free_time"]
+__all__ = ["REFRESH", "StallFreeClock", "stall_free_time"]
+
+#: wall s between two reads of the kernel's count: read on every call, the clock cost a
+#: sixth of the CPU a 50-vehicle flight uses (a pread of /proc per time.monotonic); a wait
+#: shows within this much of the thread's running again
+REFRESH = 0.001
 
 
 class StallFreeClock:
@@ -36,16 +41,23 @@ class StallFreeClock:
 
     Never goes back: a thread reading it while the watched thread waits on a run queue sees
     the wait only once that thread runs again, and the clock then stands still until the wall
-    has caught up with what it already returned.
+    has caught up with what it already returned. The count is read at most every
+    ``refresh`` wall seconds.
     """
 
     def __init__(
-        self, thread: threading.Thread | None = None, wall: Callable[[], float] = time.monotonic
+        self,
+        thread: threading.Thread | None = None,
+        wall: Callable[[], float] = time.monotonic,
+        refresh: float = REFRESH,
     ) -> None:
         tid = (thread or threading.main_thread()).native_id
         self._fd = os.open(f"/proc/self/task/{tid}/schedstat", os.O_RDONLY)
         self._wall = wall
+        self.refresh = refresh
         self._wait0 = self._read_wait()
+        self._waited = 0.0
+        self._read_at = -float("inf")
         self._last = -float("inf")
 
     def _read_wait(self) -> int:
@@ -57,7 +69,11 @@ class StallFreeClock:
         return (self._read_wait() - self._wait0) * 1e-9
 
     def monotonic(self) -> float:
-        t = self._wall() - self.waited()
+        w = self._wall()
+        if not w - self._read_at < self.refresh:
+            self._waited = self.waited()
+            self._read_at = w
+        t = w - self._waited
         if t < self._last:
             return self._last
         self._last = t

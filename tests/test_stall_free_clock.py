@@ -54,6 +54,31 @@ def test_the_clock_is_the_wall_less_the_wait_and_never_goes_back() -> None:
         clock.close()
 
 
+def test_the_kernels_count_is_read_at_most_once_per_refresh() -> None:
+    """Many reads within ``refresh`` of the wall cost one read of /proc; a wait counted
+    meanwhile shows at the first read after it."""
+    wall = _Wall()
+    clock = StallFreeClock(wall=wall, refresh=0.001)
+    reads: list[int] = []
+    base = clock._wait0
+
+    def read() -> int:
+        reads.append(1)
+        return base + (0 if wall.t < 100.01 else 5_000_000)
+
+    clock._read_wait = read  # type: ignore[method-assign]
+    try:
+        for i in range(100):
+            wall.t = 100.0 + i * 1e-6
+            clock.monotonic()
+        assert len(reads) == 1
+        wall.t = 100.02  # the loop waited 5 ms for a CPU in the last 20
+        assert clock.monotonic() == pytest.approx(100.015)
+        assert len(reads) == 2
+    finally:
+        clock.close()
+
+
 def test_sleeping_and_computing_both_count_as_time() -> None:
     """Only waiting for a CPU is taken out: a thread that sleeps or computes is on time (a
     service that blocks its own loop is seen to be late)."""
