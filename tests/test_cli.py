@@ -418,18 +418,13 @@ def test_demo_flies_the_example_against_the_mock(
     """``make demo``: the five-drone example flown against the in-process mock fleet (the
     fitted PX4 model); exit 0 only on arrival within 0.5 m and ground-truth separation >= R;
     the certified, measured and true separations side by side."""
-    import threading
-
     out_dir = tmp_path / "demo" / "nested"
-    status: list[int] = []
-    worker = threading.Thread(
-        target=lambda: status.append(cli.main(["demo", "--out", str(out_dir)]))
-    )
-    worker.start()
-    worker.join(timeout=150)  # bounded: the demo itself gives up after DEMO_TIMEOUT
-    assert not worker.is_alive(), "demo did not finish in time"
+    # on the main thread, whose run-queue waits the suite's clock takes out (conftest): on
+    # another thread a busy machine stalled the flight unseen (d5 0.61 m off, e = 0.6 m).
+    # Bounded: the demo gives up by itself after DEMO_TIMEOUT.
+    status = cli.main(["demo", "--out", str(out_dir)])
     captured = capsys.readouterr()
-    assert status == [0], captured.err
+    assert status == 0, captured.err
     png = (out_dir / "report.png").read_bytes()
     assert png[:8] == PNG_SIGNATURE and len(png) > 10_000
     lines = [json.loads(x) for x in (out_dir / "flight.jsonl").read_text().splitlines()]
