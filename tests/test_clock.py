@@ -112,3 +112,19 @@ def test_timesync_on_another_clock_is_ignored() -> None:
         clock.observe(k * 0.02, OFFSET + k * 0.02 + 0.004)
     clock.observe_exchange(1.76e9, OFFSET + 1.0, OFFSET + 1.01)
     assert clock.local_time(0.5) == pytest.approx(OFFSET + 0.504)
+
+
+def test_the_shortest_round_trip_is_the_windows_minimum_as_exchanges_come_and_go() -> None:
+    """The kept shortest exchange is, after every exchange, the minimum of those of the last
+    ``sync_window`` s (brute force), also when the shortest one leaves the window."""
+    rng = np.random.default_rng(3)
+    clock = BootClock(1.0, sync_window=2.0)
+    seen: list[tuple[float, float]] = []  # (received, rtt)
+    t = 0.0
+    for _ in range(400):
+        t += float(rng.uniform(0.01, 0.1))
+        rtt = float(rng.uniform(0.001, 0.2))
+        clock.observe_exchange(t + 5.0, t - rtt, t)
+        seen.append((t, rtt))
+        window = [r for rec, r in seen if rec >= t - 2.0]
+        assert clock.best_rtt == pytest.approx(min(window))

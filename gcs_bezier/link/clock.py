@@ -113,6 +113,7 @@ class BootClock:
         self.rate_slack = rate_slack
         # (received, rtt, boot, midpoint): the offset is worked out with the rate of the moment
         self._exchanges: deque[tuple[float, float, float, float]] = deque()
+        self._shortest: tuple[float, float, float, float] | None = None  # of _exchanges
         self._bins: deque[tuple[float, float]] = deque()  # least delayed (boot, received)
         self._bin_key: int | None = None
         self._last_boot: float | None = None
@@ -139,6 +140,7 @@ class BootClock:
         same computer runs the new boot as slowly as the old)."""
         self.offset = None
         self._exchanges.clear()
+        self._shortest = None
         self._bins.clear()
         self._bin_key = None
 
@@ -207,15 +209,21 @@ class BootClock:
             return
         if self._last_boot is not None and boot < self._last_boot - self.reboot_jump:
             return  # from before a reboot the other messages have already shown
-        self._exchanges.append((received, rtt, boot, 0.5 * (sent + received)))
+        new = (received, rtt, boot, 0.5 * (sent + received))
+        self._exchanges.append(new)
+        if self._shortest is not None and rtt < self._shortest[1]:
+            self._shortest = new
         while self._exchanges and self._exchanges[0][0] < received - self.sync_window:
-            self._exchanges.popleft()
+            if self._exchanges.popleft() is self._shortest:
+                self._shortest = None
 
     def _best(self) -> tuple[float, float] | tuple[None, None]:
         """(round trip, offset) of the shortest exchange of the last ``sync_window`` s."""
         if not self._exchanges:
             return None, None
-        _, rtt, boot, mid = min(self._exchanges, key=lambda e: e[1])
+        if self._shortest is None:  # every position asks: the minimum is kept, not redone
+            self._shortest = min(self._exchanges, key=lambda e: e[1])
+        _, rtt, boot, mid = self._shortest
         return rtt, mid - boot / self.rate
 
     @property
