@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["box_gaps", "close_box_pairs", "count_close_box_pairs"]
+__all__ = ["box_gaps", "close_box_pairs", "count_close_box_pairs", "point_boxes"]
 
 # added to the reach, relative to the size of the coordinates: the screen only ever keeps more
 # pairs than the exact box gap would, never fewer, whatever the rounding of the piece points
@@ -22,6 +22,19 @@ MAX_COUNTED = 1_000_000  # candidate pairs written out at most to count the clos
 
 
 _PAIRS = [np.triu_indices(n, 1) for n in range(SWEEP_FROM + 1)]  # every pair of n boxes
+
+
+def point_boxes(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(lo, hi)``: the box of each set of points ``(..., K, d)`` over its ``K`` points, each
+    ``(..., d)``. The same numbers as ``points.min(axis=-2)`` and ``max``, by one elementwise
+    pass per point: numpy reduces over an inner axis of a few points several times slower."""
+    lo = points[..., 0, :].copy()
+    hi = lo.copy()
+    for k in range(1, points.shape[-2]):
+        q = points[..., k, :]
+        np.minimum(lo, q, out=lo)
+        np.maximum(hi, q, out=hi)
+    return lo, hi
 
 
 def box_gaps(lo_a: np.ndarray, hi_a: np.ndarray, lo_b: np.ndarray, hi_b: np.ndarray) -> np.ndarray:

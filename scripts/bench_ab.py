@@ -10,7 +10,7 @@ with the machine and the command, as a markdown table.
 
 Cases: the paper's example 1 (planning alone, ``stats.solve_time_s``), its replan at 5.6 s
 (walker1 appears; planning and certification, as the service waits for it), the exact check of
-its first plan, example 2 (minimum time, planning alone) and swap16.
+its first plan, example 2 (minimum time, planning alone), swap16 and swap50.
 
     python scripts/bench_ab.py 03e1457
     python scripts/bench_ab.py HEAD~3 --repeat 60
@@ -38,7 +38,7 @@ sys.path.insert(0, str(ROOT))
 from gcs_bezier.bench import machine_line  # noqa: E402
 
 OLD = "gcs_bezier_rev"  # the revision's package, renamed: its imports are relative
-EXAMPLES = ("paper_ex1_two_drones", "paper_ex2_five_drones", "swap16")
+EXAMPLES = ("paper_ex1_two_drones", "paper_ex2_five_drones", "swap16", "swap50")
 REPEATS = {"example 1": 60, "example 1 replan": 40, "example 1 check": 40, "example 2": 20}
 
 
@@ -81,6 +81,7 @@ def cases(pkg: str) -> dict[str, Callable[[], float]]:
         "example 1 check": lambda: timed(lambda: checker.check_plan(first, ex1)),
         "example 2": lambda: fleet.plan_mission(ms["paper_ex2_five_drones"]).stats["solve_time_s"],
         "swap16": lambda: fleet.plan_mission(ms["swap16"]).stats["solve_time_s"],
+        "swap50": lambda: fleet.plan_mission(ms["swap50"]).stats["solve_time_s"],
     }
 
 

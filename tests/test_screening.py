@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from gcs_bezier import boxes
-from gcs_bezier.boxes import close_box_pairs
+from gcs_bezier.boxes import close_box_pairs, point_boxes
 from gcs_bezier.mission import load_mission
 from gcs_bezier.planner import fleet, scp
 from gcs_bezier.planner.fleet import build_problem, plan_mission
@@ -224,3 +224,14 @@ def test_counting_close_boxes_matches_listing_them_and_caps_its_work(monkeypatch
     monkeypatch.setattr(boxes, "MAX_COUNTED", 10)  # more candidates than that: a bound
     bound = boxes.count_close_box_pairs(lo, hi, 2.0)
     assert bound > 10 and bound >= exact
+
+
+def test_point_boxes_are_the_minimum_and_maximum_over_the_points() -> None:
+    """The box of each set of points is, number for number, ``min`` and ``max`` over the
+    points' axis, whatever the leading axes."""
+    rng = np.random.default_rng(11)
+    for shape in [(1, 3), (7, 9, 3), (4, 5, 2, 3), (6, 1, 2)]:
+        pts = rng.normal(size=shape)
+        lo, hi = point_boxes(pts)
+        assert np.array_equal(lo, pts.min(axis=-2)) and np.array_equal(hi, pts.max(axis=-2))
+        assert lo.shape == pts.shape[:-2] + pts.shape[-1:]

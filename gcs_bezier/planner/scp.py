@@ -33,6 +33,7 @@ import daqp
 import numpy as np
 
 from .. import bezier
+from ..boxes import point_boxes
 from ..limits import DENSE_COLUMNS
 from .basis import Basis, cost_matrices, cost_value, fit_free_points
 from .directions import (
@@ -154,6 +155,7 @@ class _Items:
         self.required += p.margin
         if n_o:
             self.group_mask[gk == 1] = p.obstacle_mask[gb[gk == 1]]
+        self.masked = not self.group_mask.all()  # a cylinder: some axis left out
         self.size = len(ga) * self.segments * len(self.pieces)  # base items in all
         # the drone-obstacle base items (after every pair's): never screened
         self.obstacle_items = np.arange(self.n_pairs * self.segments * len(self.pieces), self.size)
@@ -274,7 +276,10 @@ class FleetQP:
                 self._obstacle_duration = duration
             cps = np.concatenate([cps, self._obstacle_cps])
         rel = cps[it.group_a[group], seg] - cps[it.group_body[group], seg]
-        return np.matmul(self.p.position_lib.matrices[piece], rel) * it.group_mask[group][:, None]
+        out = np.matmul(self.p.position_lib.matrices[piece], rel)
+        if it.masked:
+            out *= it.group_mask[group][:, None]
+        return out
 
     def _constant_points(self, duration: float) -> np.ndarray:
         self.boundary(duration)
@@ -352,8 +357,9 @@ class FleetQP:
         return self.items.required[group]
 
     def _near(self, rel: np.ndarray, group: np.ndarray) -> np.ndarray:
-        lo, hi = rel.min(axis=1), rel.max(axis=1)
-        gap = np.linalg.norm(np.maximum(lo, 0) + np.maximum(-hi, 0), axis=1)
+        lo, hi = point_boxes(rel)
+        out = np.maximum(lo, 0) + np.maximum(-hi, 0)
+        gap = np.sqrt(np.add.reduce(out * out, axis=1))  # np.linalg.norm's own arithmetic
         return gap <= self._required(group) + self.p.prune_margin
 
     def _first_directions(self, base: np.ndarray, piece: np.ndarray, duration: float) -> np.ndarray:

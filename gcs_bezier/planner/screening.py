@@ -14,13 +14,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..boxes import close_box_pairs
+from ..boxes import close_box_pairs, point_boxes
 
 
 def segment_boxes(cps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``(lo, hi)``, each ``(N, M, d)``: the box of each drone's control polygon per segment,
     from control points ``(N, M, n + 1, d)``."""
-    return cps.min(axis=2), cps.max(axis=2)
+    return point_boxes(cps)
 
 
 def close_segment_pairs(
