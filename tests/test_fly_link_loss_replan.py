@@ -235,6 +235,36 @@ def test_an_ardupilot_drone_lost_mid_flight_the_others_replanned_around_it_arriv
     run(main(), timeout=90.0)
 
 
+def test_an_ardupilot_drone_heard_again_is_replanned_back_in_and_arrives(
+    tmp_path: Path,
+) -> None:
+    """ArduCopter, d2 silent for 4.5 sim s with ``on_link_return: resume``: past GUID_TIMEOUT
+    (3 s) its GUIDED target stops and it hovers where it stopped; the others are replanned
+    around its region, as in the test above (the same lanes and flight); heard again at
+    rest, it is taken back (GUIDED setpoints again) and replanned from there to its goal. All
+    three arrive, R apart throughout (ground truth)."""
+    lane = 6.0
+
+    async def main() -> None:
+        mission, spawn = _lanes_mission(
+            free_port_block(3, step=10), 18.0, lane=lane, ahead=5.0, tcp=True,
+            on_link_return="resume",
+        )  # fmt: skip
+        outage = 4.5
+        f = await _fly(tmp_path, mission, spawn, outage, {}, CUT_AT, "ardupilot")
+        assert f.result.outcome is Outcome.OK, (f.result.reason, f.lines[-8:])
+        assert any("d2: heard again" in x and "taking it back" in x for x in f.lines), f.lines
+        lost, back = f.replans("lost"), f.replans("back")
+        assert lost and lost[0]["ok"] and back and back[0]["ok"], "\n".join(f.lines[-14:])
+        _assert_at_goals(mission, f.rows, (1, 2, 3))
+        assert all(s.stage == "done" for s in f.result.drones.values()), f.result.drones
+        region = next(x for x in f.log if x.get("kind") == "lost_region")
+        _assert_separated(f.rows, mission, f.t_cut, f.t_cut + outage, f.switched, region)
+        assert min_separation(f.rows, 3) >= float(mission.limits.safety_distance)
+
+    run(main(), timeout=120.0)
+
+
 def _assert_at_goals(mission: Any, rows: list[Any], sysids: tuple[int, ...]) -> None:
     """Ground truth, the last sample: each of ``sysids`` within 0.5 m of its goal."""
     final = {row.sysid: row for row in rows}
