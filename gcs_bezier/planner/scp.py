@@ -302,10 +302,19 @@ class FleetQP:
         at normalised times ``tau (K,)`` (:func:`~.basis.fit_free_points`), not from the
         straight lines: a replan starts from the plan the drones fly, so its first directions
         come from where they are headed (a straight line from a drone at speed may lead to
-        the wrong side of an obstacle its momentum cannot turn away from)."""
+        the wrong side of an obstacle its momentum cannot turn away from). Each piece keeps
+        the better of its first direction and the one that separates the fitted curves
+        themselves (:func:`~.directions.best_directions`): on example 1's replan at 5.6 s one
+        SCP iteration fewer."""
         z = fit_free_points(self.p.basis, tau, points, self.boundary(duration))
         self.z = z.ravel()
-        self._start_items(self.control_points(self.z, duration), duration)
+        cps = self.control_points(self.z, duration)
+        self._start_items(cps, duration)
+        it = self.items
+        if len(it.item_base):
+            grp, seg = it.base_group(it.item_base), it.base_seg(it.item_base)
+            rel = self.relative_points(cps, duration, grp, seg, it.item_piece)
+            it.direction = best_directions(rel, it.direction)
 
     # ----------------------------------------------------------------- items and directions
     def _candidates(self, cps: np.ndarray) -> np.ndarray:
