@@ -162,7 +162,7 @@ class FlightConfig:
     traffic_radius: float = 10.0
     traffic_drone_radius: float = 2.0
     #: a drone measured more than this share of e off its plan is replanned from its measured
-    #: state (service/replanning.py), before it reaches e and holds the fleet; None: never (the
+    #: state (service/drift.py), before it reaches e and holds the fleet; None: never (the
     #: default: a drone off its plan has often used up the margin a certified replan needs)
     replan_drift: float | None = None
     #: HOST:PORT of the live view in a browser (gcs_bezier/web; loopback unless an address

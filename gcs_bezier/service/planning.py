@@ -17,7 +17,7 @@ from ..planner.replan import world_at
 from .config import FlightError, Outcome, Stage
 from .context import FlightContext
 from .plans import concat_plans, plan_between, plan_or_fail
-from .replanning import HORIZON_HOLD
+from .replan_jobs import HORIZON_HOLD
 
 __all__ = ["ground_down", "plan_flight", "plan_piece", "plan_resume"]
 
@@ -88,7 +88,7 @@ async def plan_flight(ctx: FlightContext, airborne: bool = False) -> None:
 def _plan_mission(world: Mission) -> PlanResult:
     """The mission's own part: the whole way, or with ``planner.horizon`` its first piece,
     held at rest past its end for the in-flight replans that extend it
-    (:data:`~.replanning.HORIZON_HOLD`)."""
+    (:data:`~.replan_jobs.HORIZON_HOLD`)."""
     cfg = world.planner.horizon
     if cfg is None:
         return plan_mission(world)
