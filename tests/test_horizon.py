@@ -22,6 +22,7 @@ from gcs_bezier.plan import Plan
 from gcs_bezier.planner import horizon as hz
 from gcs_bezier.planner.fleet import plan_mission
 from gcs_bezier.planner.horizon import (
+    MARGIN,
     REACH,
     RecedingResult,
     plan_horizon,
@@ -215,6 +216,40 @@ def test_terminal_stops_short_of_a_blocked_point_and_goes_around() -> None:
     assert np.allclose(first.plan.trajectory("a").position(5.0), q)
     assert len(result.steps) > 2
     assert_joined_certified(mission, result)
+
+
+def test_a_drone_keeps_its_rest_point_when_the_others_would_crowd_it() -> None:
+    """Two slow drones at rest 0.5 m more than the rest spacing apart, each heading past the
+    other (a reach of about 1.1 m): chosen greedily, whichever chooses first moves up to the
+    other's point and leaves it none, in either order. With the points they rest at kept,
+    the first moves up to the spacing from the other's point and the other keeps its own."""
+    data = {
+        "name": "face-to-face",
+        "dims": 2,
+        "planner": {"degree": 7, "duration": 20.0, "horizon": {"length": 4.0, "period": 1.5}},
+        "limits": {"v_max": 1.0, "a_max": 0.5, "safety_distance": 2.0},
+        "drones": [
+            {"id": "a", "start": {"position": [0, 0]}, "goal": {"position": [10, 0]}},
+            {"id": "b", "start": {"position": [2.6, 0]}, "goal": {"position": [-8, 0]}},
+        ],
+    }
+    world = parse_mission(data)
+    spacing = 2.0 * (1.0 + MARGIN)
+    zero = np.zeros(2)
+    states = {d.id: (np.asarray(d.start.position, float), zero, zero) for d in world.drones}
+    reach = REACH[0] * reach_distance(np.array([1.0, 0.0]), np.ones(2), np.full(2, 0.5), 4.0)
+    assert reach > 2.6 + 1e-3 - spacing  # enough to crowd the other drone's point
+    greedy = terminal_points(world, states, 4.0, REACH[0])
+    assert isinstance(greedy, str) and "no free rest point" in greedy
+    kept = {d: s[0] for d, s in states.items()}
+    ends = terminal_points(world, states, 4.0, REACH[0], kept)
+    assert isinstance(ends, dict), ends
+    assert np.linalg.norm(ends["a"] - ends["b"]) >= spacing - 1e-9
+    moved = [d for d in ends if np.linalg.norm(ends[d] - kept[d]) > 1e-9]
+    assert len(moved) == 1 and np.linalg.norm(ends[moved[0]] - kept[moved[0]]) > 0.0
+    # the horizon planner keeps the points of drones at rest by itself: certified
+    h = plan_horizon(world, states, 4.0)
+    assert h.plan is not None and h.mission is not None and check_plan(h.plan, h.mission).ok
 
 
 def test_a_blocked_corridor_stops_short_at_rest_and_says_so() -> None:

@@ -20,7 +20,12 @@ fixed degree (eq. 18) is smoother than bang-bang, so a fraction of it is used (`
 smaller fractions tried when the plan is not found). Candidates lie on the line from ``p`` to
 ``g`` and beside it (steps of 1.1 (R + 2e) to either side, horizontally), within that reach of
 ``p``; the free one nearest ``g`` is taken, drones nearest their goals first (a drone left no
-free candidate chooses first on the next try). When every drone
+free candidate chooses first on the next try). A replan knows where each drone's plan flown
+ends at rest (its last terminal point, free then and reachable by that plan): it is one more
+candidate for its own drone, and no drone that chooses earlier may take a point within
+``R + 2e`` of it. Every drone whose point is within its reach can then at worst keep it, so
+the choice does not box one in by the order it is made in (slow vehicles, near each other,
+reach little). When every drone
 can reach its goal, the goals are the terminal points and the plan is the last one (a shorter
 duration, :func:`reach_time` of the distances over the fraction, is tried first).
 
@@ -165,13 +170,17 @@ def _candidates(p: np.ndarray, g: np.ndarray, reach: float, step: float) -> list
 
 
 def terminal_points(
-    world: Mission, states: Mapping[str, State], length: float, fraction: float
+    world: Mission,
+    states: Mapping[str, State],
+    length: float,
+    fraction: float,
+    kept: Mapping[str, np.ndarray] | None = None,
 ) -> dict[str, np.ndarray] | str:
     """Each drone's terminal rest point (module docstring) for a horizon of ``length`` s in
     ``world`` (budgeted, times from the switch), ``fraction`` of the reach; or why there is
-    none. Drones nearest their goals choose first; a drone the earlier choices leave no free
-    candidate chooses first on the next try (a greedy order can box in the farthest one: slow
-    vehicles that reach little in a horizon, waiting where the others' new points crowd it)."""
+    none. ``kept``: where each drone's plan flown ends at rest, a candidate for it that the
+    drones choosing before it leave free. Drones nearest their goals choose first; a drone the
+    earlier choices leave no free candidate chooses first on the next try."""
     far = {
         d.id: float(np.linalg.norm(np.asarray(d.goal.position) - states[d.id][0]))
         for d in world.drones
@@ -179,7 +188,7 @@ def terminal_points(
     order = sorted(world.drones, key=lambda d: far[d.id])
     why = ""
     for _ in range(len(order)):
-        placed, stuck, reach = _place(world, states, length, fraction, order, far)
+        placed, stuck, reach = _place(world, states, length, fraction, order, far, kept or {})
         if stuck is None:
             return placed
         why = f"drone {stuck.id}: no free rest point within {reach:.3g} m of "
@@ -197,20 +206,29 @@ def _place(
     fraction: float,
     order: list[Any],
     far: Mapping[str, float],
+    kept: Mapping[str, np.ndarray],
 ) -> tuple[dict[str, np.ndarray], Any, float]:
     """The drones' terminal points chosen in ``order``, each the free candidate nearest its
-    goal; the first drone left none (None: every one has its point) and its reach."""
+    goal, clear of the ``kept`` points of the drones after it; the first drone left none
+    (None: every one has its point) and its reach."""
     v_max, a_max = np.asarray(world.limits.v_max), np.asarray(world.limits.a_max)
     step = float(world.limits.safety_distance) * (1.0 + 2.0 * MARGIN)
+    r = float(world.limits.safety_distance) * (1.0 + MARGIN)  # as rest_point_free keeps
     placed: dict[str, np.ndarray] = {}
-    for d in order:
+    for i, d in enumerate(order):
         p, g = np.asarray(states[d.id][0], float), np.asarray(d.goal.position, float)
         u = (g - p) / far[d.id] if far[d.id] > 0 else np.zeros_like(p)
         reach = fraction * reach_distance(u, v_max, a_max, length)
+        own = np.asarray(kept[d.id], float) if d.id in kept else None
+        cands = _candidates(p, g, reach, step)
+        if own is not None and float(np.linalg.norm(own - p)) <= reach * (1 + 1e-9):
+            cands = sorted([*cands, own], key=lambda q: float(np.linalg.norm(q - g)))
+        guard = [np.asarray(kept[o.id], float) for o in order[i + 1 :] if o.id in kept]
         free = (
             q
-            for q in _candidates(p, g, reach, step)
+            for q in cands
             if rest_point_free(q, world, length, list(placed.values()))
+            and (q is own or all(float(np.linalg.norm(q - k)) >= r for k in guard))
         )
         q = next(free, None)
         if q is None:
@@ -265,17 +283,22 @@ def plan_horizon(
     constraints: str | None = None,
     solver: str = "auto",
     tracking_tolerance: float | None = None,
+    kept: Mapping[str, np.ndarray] | None = None,
 ) -> HorizonResult:
     """Plan ``length`` s ahead from ``states`` in ``world`` (times from the switch), every
     drone ending at rest at its terminal point (module docstring), each fraction of ``REACH``
-    in turn until the plan is certified by the exact checker. When the terminal points are
-    the goals, a shorter duration that the reach estimate allows is tried first
-    (:func:`reach_time`), then ``length``."""
+    in turn until the plan is certified by the exact checker. ``kept``: where each drone rests
+    at the end of the plan flown (:func:`terminal_points`; default: the drones at rest in
+    ``states`` rest where they are). When the terminal points are the goals, a shorter
+    duration that the reach estimate allows is tried first (:func:`reach_time`), then
+    ``length``."""
     e = _tolerance(world, tracking_tolerance)
     safe = budgeted(world, e)
+    if kept is None:
+        kept = {d: s[0] for d, s in states.items() if not (np.any(s[1]) or np.any(s[2]))}
     last = HorizonResult(None, None, reason="no fraction of the reach tried")
     for fraction in REACH:
-        ends = terminal_points(safe, states, length, fraction)
+        ends = terminal_points(safe, states, length, fraction, kept)
         if isinstance(ends, str):
             last = HorizonResult(None, None, fraction=fraction, reason=ends)
             continue
@@ -438,6 +461,7 @@ def replan_horizon(
     given = states or {}
     now = {tr.id: given.get(tr.id) or state_at(tr, t_switch) for tr in held.trajectories}
     world = world_at(mission, t_switch, known_at=known_at, keep_unknown=keep_unknown)
+    ends = {tr.id: tr.position(held.t_end) for tr in held.trajectories}
     h = plan_horizon(
         world,
         now,
@@ -445,6 +469,7 @@ def replan_horizon(
         constraints=constraints,
         solver=solver,
         tracking_tolerance=tracking_tolerance,
+        kept=ends,
     )
     return (join(held, h.plan, t_switch) if h.plan is not None else None), h
 
