@@ -51,7 +51,10 @@ SPEED_BY_SIZE = {
     # session's first revision: 1 of its 2); in runs that finished, measured and true tracking
     # agreed (0.29-0.39 m), so a held run most likely had a real excursion of one drone, e.g.
     # in a stall of the loop the vehicles share with the service (one reported 0.25 s); 4 of
-    # 4 passed at 0.75x
+    # 4 passed at 0.75x. The held runs come when that one process runs near a core's worth:
+    # later, at 1x alone, the same revision held 2 of 3 (its loop's thread at 0.79-0.83 of a
+    # core), and none of 9 once the suite's clock stopped reading /proc on every call (0.73-0.79
+    # alone, 0.55-0.58 three at once); kept at 0.75x for room on a busier machine
     ("swap50", "ardupilot"): 0.75,
 }
 SPAWN_AT_START = ("swap16", "swap50")
