@@ -91,6 +91,27 @@ def test_a_steady_clock_keeps_the_nominal_rate_and_the_min_filter() -> None:
     np.testing.assert_array_equal(a, b)
 
 
+def test_lower_envelope_is_the_linear_programs_optimum() -> None:
+    """Its definition: the line under every point that minimises the summed residuals, i.e.
+    maximises ``a sum(x) + c n`` subject to ``a x_i + c <= y_i`` (scipy's ``linprog``)."""
+    from scipy.optimize import linprog
+
+    rng = np.random.default_rng(5)
+    for n in (3, 17, 120):
+        x = np.sort(rng.uniform(0.0, 60.0, n))
+        y = 0.97 * x + rng.exponential(0.02, n)
+        a, c = lower_envelope(x, y)
+        lp = linprog(
+            [-x.sum(), -float(n)],
+            A_ub=np.stack([x, np.ones(n)], 1),
+            b_ub=y,
+            bounds=[(None, None)] * 2,
+        )
+        assert lp.success
+        assert a * x.sum() + c * n == pytest.approx(-lp.fun, rel=1e-9, abs=1e-9)
+        assert np.all(y - (a * x + c) >= -1e-9)
+
+
 def test_lower_envelope_is_the_line_under_every_point() -> None:
     rng = np.random.default_rng(7)
     x = np.sort(rng.uniform(0.0, 100.0, 400))

@@ -59,10 +59,11 @@ def lower_envelope(x: np.ndarray, y: np.ndarray) -> tuple[float, float] | None:
     if len(x) < 2 or not x[-1] > x[0]:
         return None
     hull: list[int] = []  # Andrew's monotone chain, lower part
-    for i in range(len(x)):
+    xs, ys = x.tolist(), y.tolist()  # Python floats: the same doubles, without numpy scalars
+    for i in range(len(xs)):
         while len(hull) >= 2:
             j, k = hull[-2], hull[-1]
-            if (x[k] - x[j]) * (y[i] - y[j]) - (y[k] - y[j]) * (x[i] - x[j]) > 0:
+            if (xs[k] - xs[j]) * (ys[i] - ys[j]) - (ys[k] - ys[j]) * (xs[i] - xs[j]) > 0:
                 break  # a left turn: k stays on the lower hull
             hull.pop()
         hull.append(i)
