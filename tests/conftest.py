@@ -47,3 +47,19 @@ def until_mission_time() -> Callable[[Any, asyncio.Task[Any], float], Awaitable[
             await asyncio.sleep(0.005)
 
     return wait
+
+
+@pytest.fixture
+def fly_configs(monkeypatch: pytest.MonkeyPatch) -> list[Any]:
+    """The ``FlightConfig`` each ``gcs-bezier fly`` of the test hands the service, in order;
+    the flight itself is not flown (cancelled at once: the command exits 130)."""
+    import gcs_bezier.service as service
+
+    seen: list[Any] = []
+
+    async def fake_fly(mission: Any, config: Any, **kw: Any) -> Any:
+        seen.append(config)
+        raise asyncio.CancelledError
+
+    monkeypatch.setattr(service, "fly_mission", fake_fly)
+    return seen

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import asyncio
 import copy
 import json
 import re
@@ -563,19 +562,11 @@ def test_handmade_plan_is_what_the_comments_say() -> None:
 
 
 def test_fly_traffic_and_drift_options_reach_the_flight_config(
-    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+    fly_configs: list[Any], capsys: pytest.CaptureFixture[str]
 ) -> None:
     """``fly --no-traffic --traffic-radius M --traffic-drone-radius M``: what the service is
     given (traffic on by default, with the documented radii)."""
-    import gcs_bezier.service as service
-
-    seen = []
-
-    async def fake_fly(mission: Any, config: Any, **kw: Any) -> Any:
-        seen.append(config)
-        raise asyncio.CancelledError
-
-    monkeypatch.setattr(service, "fly_mission", fake_fly)
+    seen = fly_configs
     assert cli.main(["fly", str(EX2)]) == 130
     assert cli.main(["fly", str(EX2), "--no-traffic", "--traffic-radius", "25",
                      "--traffic-drone-radius", "3.5"]) == 130  # fmt: skip

@@ -143,18 +143,13 @@ def test_bad_arguments_are_refused(fly: float, decel: float, margin: float) -> N
         failsafe_region(np.zeros(3), np.zeros(3), fly, decel, margin, may_land=False)
 
 
-def test_on_link_loss_policy_in_the_mission_the_config_and_fly(
-    monkeypatch: pytest.MonkeyPatch,
-) -> None:
+def test_on_link_loss_policy_in_the_mission_the_config_and_fly(fly_configs: list) -> None:
     """``on_link_loss``: hold by default, replan on request; the config takes the mission's
     unless told otherwise, and ``fly --on-link-loss`` tells it."""
-    import asyncio
     from pathlib import Path
-    from typing import Any
 
     import yaml
 
-    import gcs_bezier.service as service
     from gcs_bezier import cli
     from gcs_bezier.mission import MissionError, mission_to_dict
     from gcs_bezier.service import FlightConfig
@@ -170,13 +165,7 @@ def test_on_link_loss_policy_in_the_mission_the_config_and_fly(
     assert FlightConfig(on_link_loss="hold").resolved(m).on_link_loss == "hold"
     with pytest.raises(ValueError, match="on_link_loss"):
         FlightConfig(on_link_loss="resume")  # type: ignore[arg-type]
-    seen = []
-
-    async def fake_fly(mission: Any, config: Any, **kw: Any) -> Any:
-        seen.append(config)
-        raise asyncio.CancelledError
-
-    monkeypatch.setattr(service, "fly_mission", fake_fly)
+    seen = fly_configs
     assert cli.main(["fly", str(example)]) == 130
     assert cli.main(["fly", str(example), "--on-link-loss", "replan"]) == 130
     assert [c.on_link_loss for c in seen] == [None, "replan"]
