@@ -173,3 +173,48 @@ def test_a_draining_backlog_is_not_taken_for_a_fast_clock() -> None:
     for t in local:
         clock.observe(4.0 * t, OFFSET + t + 0.002 + 3.0 - 0.1 * t)
     assert clock.rate == 4.0 and not clock.rate_fitted
+
+
+def _fly_with_exchanges(
+    clock: BootClock, rate: float, backlog: Any, exchanges: bool, since: float = 0.0
+) -> float:
+    """30 s of positions at 50 Hz from a vehicle whose clock runs at ``rate`` of local time,
+    read ``backlog(t)`` s late by the ground, with a TIMESYNC request every second (answered
+    at once, the reply read as late as the positions): the worst mapping error (s) from
+    ``since`` on."""
+    worst = 0.0
+    for i in range(1500):
+        t = 0.02 * i
+        if exchanges and i % 50 == 0:
+            clock.observe_exchange(rate * (t + 0.002), OFFSET + t, OFFSET + t + 0.004 + backlog(t))
+        clock.observe(rate * t, OFFSET + t + 0.002 + backlog(t))
+        if t >= since:
+            worst = max(worst, abs(clock.local_time(rate * t) - (OFFSET + t)))
+    return worst
+
+
+def test_a_growing_backlog_is_not_taken_for_a_slow_clock() -> None:
+    """A ground that falls behind (read 0.4 s later over 10 s, as a saturated one did) sees
+    every position later than the last: to the lower envelope alone, a clock 2 % slow, and the
+    newest positions placed 0.4 s too late. TIMESYNC tells: that line has the vehicle answer
+    the earlier requests before they were sent, so the fit is refused."""
+
+    def backlog(t: float) -> float:
+        return 0.4 * min(max((t - 10.0) / 10.0, 0.0), 1.0)
+
+    blind = BootClock(1.0)
+    assert _fly_with_exchanges(blind, 1.0, backlog, exchanges=False) > 0.3
+    assert blind.rate_fitted and blind.rate < 0.99
+    clock = BootClock(1.0)
+    assert _fly_with_exchanges(clock, 1.0, backlog, exchanges=True) < 0.005
+    assert clock.rate == 1.0 and not clock.rate_fitted
+
+
+def test_a_slow_clock_is_fitted_with_timesync_exchanges_too() -> None:
+    """The exchanges of a clock that really runs slow agree with its fitted line: the fit is
+    taken as without them: each position placed within 20 ms once 5 s of samples are in (the
+    fixed rate: 1.5 s off at 30 s)."""
+    clock = BootClock(1.0)
+    worst = _fly_with_exchanges(clock, 0.95, lambda t: 0.0, exchanges=True, since=5.0)
+    assert clock.rate_fitted and clock.rate == pytest.approx(0.95, rel=2e-3)
+    assert worst < 0.020

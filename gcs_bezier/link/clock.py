@@ -21,7 +21,10 @@ over the mean boot time: the minimum-latency line fit of NTP clock discipline an
 Skelly & Towsley, "Estimation and removal of clock skew from network delay measurements",
 1999). The nominal rate is kept while it misplaces the window's ends by less than the drift
 allowance plus ``rate_slack``, so that a steady clock is left exactly as it was; once the fit
-is taken it follows the clock (the rate survives a reboot, the window does not).
+is taken it follows the clock (the rate survives a reboot, the window does not). A ground
+reading a growing backlog sees every message later than the last, as if the clock ran slow:
+TIMESYNC tells the two apart, since a fit that has the vehicle answer a request before it was
+sent is no clock's; such a fit is refused.
 
 The minimum filter cannot see a constant one-way delay. TIMESYNC round trips can: the vehicle
 read its clock somewhere between our request and its reply, so the midpoint of the shortest
@@ -176,6 +179,8 @@ class BootClock:
         a, c = fit
         if not RATE_BOUNDS[0] <= 1.0 / (a * self.nominal_rate) <= RATE_BOUNDS[1]:
             return  # a draining backlog of messages, not the vehicle's clock
+        if not self._after_requests(a, c):
+            return  # a growing backlog of messages, not the vehicle's clock
         if not self.rate_fitted:
             misplaced = abs(a - 1.0 / self.nominal_rate) * (win[-1, 0] - win[0, 0])
             if misplaced <= self.drift * span + self.rate_slack:
@@ -183,6 +188,15 @@ class BootClock:
             self.rate_fitted = True
         self.rate = 1.0 / a
         self.offset = c  # the minimum over the window on the fitted line
+
+    def _after_requests(self, a: float, c: float) -> bool:
+        """Whether the line ``local = a boot + c`` has the vehicle read its clock for each
+        recent TIMESYNC reply no earlier than the request was sent (less ``SYNC_SLACK``). A
+        ground reading a growing backlog receives every message later than the last: the lower
+        envelope takes that for a slow clock (0.86 fitted for a clock at exactly 1 on a ground
+        falling 0.4 s behind), and places the newest positions that much too late. The
+        requests went out on time, so such a line puts the older replies before them."""
+        return all(a * b + c >= r - rtt - SYNC_SLACK for r, rtt, b, _ in self._exchanges)
 
     def _fit(self, win: np.ndarray) -> tuple[float, float] | None:
         """The window's lower envelope; when its newest samples all lie above it by more than
