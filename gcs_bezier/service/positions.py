@@ -6,11 +6,16 @@ ground's CPU)."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 __all__ = ["MAX_EXTRAPOLATION", "PositionTable"]
 
 MAX_EXTRAPOLATION = 0.2  # wall s a sample is moved with its velocity, forward or back
+#: m a drone without a sample stands from everything in the nearest search, so that the
+#: search needs no nan handling (squared, three times over, still a finite double)
+FAR = 1e150
 
 
 class PositionTable:
@@ -21,6 +26,11 @@ class PositionTable:
         self.position = np.full((n, 3), np.nan)
         self.velocity = np.zeros((n, 3))
         self.measured = np.full(n, np.nan)
+        # the same, ready for the search on every sample: FAR without a sample; no motion
+        # without a measuring instant (so its instant may be any number: 0)
+        self._where = np.full((n, 3), FAR)
+        self._motion = np.zeros((n, 3))
+        self._instant = np.zeros(n)
 
     def update(
         self,
@@ -34,29 +44,41 @@ class PositionTable:
         self.position[i] = position
         self.velocity[i] = (0.0, 0.0, 0.0) if velocity is None else velocity
         self.measured[i] = np.nan if measured is None else measured
+        self._where[i] = position
+        self._motion[i] = 0.0 if measured is None else self.velocity[i]
+        self._instant[i] = 0.0 if measured is None else measured
 
     def forget(self, i: int) -> None:
         """Drone ``i`` has no sample any more (lost: its last one is no measure of now)."""
         self.position[i] = np.nan
         self.velocity[i] = 0.0
         self.measured[i] = np.nan
+        self._where[i] = FAR
+        self._motion[i] = 0.0
+        self._instant[i] = 0.0
 
     def at(self, when: float, speed_factor: float = 1.0) -> np.ndarray:
         """Every position moved with its velocity to local time ``when`` (at most
         :data:`MAX_EXTRAPOLATION` wall s either way: the drones' latest samples were taken
         at different instants, and a distance between them would be off by speed x that gap);
         a drone without a measuring instant is not moved, one without a sample is ``nan``."""
-        gap = np.nan_to_num(when - self.measured, nan=0.0)
-        dt = np.clip(gap, -MAX_EXTRAPOLATION, MAX_EXTRAPOLATION) * speed_factor
-        return self.position + self.velocity * dt[:, None]
+        return self.position + self._moved(when, speed_factor)
+
+    def _moved(self, when: float, speed_factor: float) -> np.ndarray:
+        """How far each drone moves from its sample to ``when`` (zero without an instant)."""
+        dt = np.clip(when - self._instant, -MAX_EXTRAPOLATION, MAX_EXTRAPOLATION)
+        dt *= speed_factor
+        return self._motion * dt[:, None]
 
     def nearest(self, i: int, when: float, speed_factor: float = 1.0) -> tuple[int, float] | None:
         """The drone nearest to drone ``i`` at ``when`` and its distance; None when no other
         drone has a sample yet."""
-        q = self.at(when, speed_factor)
-        d = np.linalg.norm(q - self.position[i], axis=1)
-        d[i] = np.nan
-        if np.all(np.isnan(d)):
+        q = self._moved(when, speed_factor)
+        q += self._where
+        q -= self.position[i]
+        d2 = np.einsum("ij,ij->i", q, q)
+        d2[i] = np.inf
+        k = int(np.argmin(d2))
+        if not d2[k] < FAR * FAR:
             return None
-        k = int(np.nanargmin(d))
-        return k, float(d[k])
+        return k, math.sqrt(d2[k])
