@@ -37,9 +37,14 @@ def smooth(a: tuple[float, ...], b: tuple[float, ...], duration: float, t: float
 
 
 async def mavsdk_flight(
-    fleet: MockFleet, system: System, target: tuple[float, float, float]
+    fleet: MockFleet,
+    system: System,
+    target: tuple[float, float, float],
+    vehicle: int | None = None,
 ) -> dict[str, float]:
-    """The whole MAVSDK sequence on one vehicle; returns tracking errors."""
+    """The whole MAVSDK sequence on one vehicle; returns tracking errors: as MAVSDK's
+    telemetry saw them, and (``vehicle``: its index, spawned at the origin) by the mock's
+    ground truth."""
     action, telemetry, offboard = ActionAsync(system), TelemetryAsync(system), OffboardAsync(system)
     await first(
         telemetry.subscribe_health(),
@@ -79,6 +84,7 @@ async def mavsdk_flight(
             seen.append((fleet.now() - t0, (p.north_m, p.east_m, p.down_m)))
 
     watcher = asyncio.create_task(watch())
+    rec = fleet.record(rate=25) if vehicle is not None else None
     try:
         while (t := fleet.now() - t0) < duration + 3.0:
             p, v, a = smooth(start, target, duration, t)
@@ -87,9 +93,16 @@ async def mavsdk_flight(
     finally:
         watcher.cancel()
         await asyncio.gather(watcher, return_exceptions=True)
+        if rec is not None:
+            rec.close()
     assert len(seen) > 50, "position_velocity_ned did not stream"
     errors = [math.dist(pos, smooth(start, target, duration, t)[0]) for t, pos in seen]
     final = math.dist(seen[-1][1], target)
+    truth = [
+        math.dist((r.north, r.east, r.down), smooth(start, target, duration, r.t - t0)[0])
+        for r in (rec.rows if rec is not None else [])
+        if r.sysid == (vehicle or 0) + 1 and r.t >= t0
+    ]
 
     await offboard.stop()
     await action.land()
@@ -98,7 +111,10 @@ async def mavsdk_flight(
         telemetry.subscribe_landed_state(), lambda s: s == LandedState.ON_GROUND, timeout=5
     )
     assert landed == LandedState.ON_GROUND
-    return {"max_error": max(errors), "final_error": final}
+    out = {"max_error": max(errors), "final_error": final}
+    if truth:
+        out["max_true_error"] = max(truth)
+    return out
 
 
 def test_mavsdk_single_vehicle_flight() -> None:
@@ -108,10 +124,12 @@ def test_mavsdk_single_vehicle_flight() -> None:
             async with await mavsdk_server(fleet.urls()) as mavsdk:
                 found = await systems(mavsdk, 1)
                 assert list(found) == [1]
-                err = await mavsdk_flight(fleet, found[1], (5.0, 3.0, -4.0))
+                err = await mavsdk_flight(fleet, found[1], (5.0, 3.0, -4.0), vehicle=0)
             assert err["final_error"] < 0.3, err
-            # the fitted PX4 model lags like PX4 SIH (recorded: 0.9 m at 1.9 m/s, 0.32 s late)
-            assert err["max_error"] < 1.0, err
+            # the fitted PX4 model lags like PX4 SIH (recorded: 0.9 m at 1.9 m/s, 0.32 s late),
+            # by the truth: MAVSDK's telemetry reaches the test through mavsdk_server, another
+            # process, whose delay on a busy machine counts threefold at 3x (1.21 m seen)
+            assert err["max_true_error"] < 1.0, err
             truth = fleet.truth()[0]
             assert abs(truth.down) < 0.05
             assert math.hypot(truth.north - 5.0, truth.east - 3.0) < 0.5
