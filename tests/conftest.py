@@ -23,6 +23,12 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """The minutes-long flights first (marker ``long_flight``), so that the workers do not
+    wait for them at the end of the suite."""
+    items.sort(key=lambda item: item.get_closest_marker("long_flight") is None)
+
+
 @pytest.fixture(scope="session", autouse=True)
 def _stall_free_time() -> Any:
     """The suite's flights share their process with the mock vehicles they fly, sped up: on a

@@ -12,10 +12,7 @@ The two small examples start from a grid of vehicles on the ground, so their fli
 the transition to the mission's start states; the swaps start from vehicles spawned below
 their start positions (swap50's upper layer 3 m inwards of the lower one, which is right
 below it), so that their flights are the mission, not a long transition. swap50 puts 50 mock
-vehicles and the service in one process, in real time: about 0.7 of a core per flight (before
-the suite's stall-free clock, tests/conftest.py, it was flown at half real time outside the
-suite: beside another test process the ground fell behind and held at 0.61-0.64 m off its
-plan)."""
+vehicles and the service in one process, at half real time (SPEED_BY_SIZE)."""
 
 from __future__ import annotations
 
@@ -45,17 +42,12 @@ SPEED_BY_SIZE = {
     # has no setpoint lead, but beside two busy processes at 2x its replan came too late too
     ("paper_ex1_two_drones", "px4"): 1.0,
     ("paper_ex1_two_drones", "ardupilot"): 1.0,
-    ("swap50", "px4"): 1.0,
-    # at 1x on a slow hour of this machine the service's measured tracking of one of the 50
-    # ArduCopters reached e (0.60-0.63 m against 0.6 m; the fleet held) in 4 of 10 runs (the
-    # session's first revision: 1 of its 2); in runs that finished, measured and true tracking
-    # agreed (0.29-0.39 m), so a held run most likely had a real excursion of one drone, e.g.
-    # in a stall of the loop the vehicles share with the service (one reported 0.25 s); 4 of
-    # 4 passed at 0.75x. The held runs come when that one process runs near a core's worth:
-    # later, at 1x alone, the same revision held 2 of 3 (its loop's thread at 0.79-0.83 of a
-    # core), and none of 9 once the suite's clock stopped reading /proc on every call (0.73-0.79
-    # alone, 0.55-0.58 three at once); kept at 0.75x for room on a busier machine
-    ("swap50", "ardupilot"): 0.75,
+    # half real time: the one process running the 50 vehicles and the service took 0.86-0.94
+    # of a core at 0.75-1x on this 2-core machine in a slow hour (its speed varies twofold
+    # within minutes), and a saturated loop reads positions late and sends setpoints late;
+    # at 0.5x it took 0.52-0.53 (stream p99 lateness 18-21 ms, no tick missed)
+    ("swap50", "px4"): 0.5,
+    ("swap50", "ardupilot"): 0.5,
 }
 SPAWN_AT_START = ("swap16", "swap50")
 PULL_IN = 3.0  # m a vehicle is spawned inwards of one already below its start position
@@ -120,7 +112,7 @@ def _assert_clear(service: FlightService, fleet: MockFleet, rows: list[Any]) -> 
         "paper_ex1_two_drones",
         "paper_ex2_five_drones",
         "swap16",
-        "swap50",
+        pytest.param("swap50", marks=pytest.mark.long_flight),
     ],
 )
 def test_example_flown_in_wind_on_the_fitted_model(example: str, flavor: str) -> None:
@@ -159,7 +151,7 @@ def test_example_flown_in_wind_on_the_fitted_model(example: str, flavor: str) ->
             if mission.obstacles:
                 _assert_clear(service, fleet, rec.rows)
 
-    run(main(), timeout=300.0)
+    run(main(), timeout=420.0)
 
 
 def _spawn(mission: Any) -> list[tuple[float, float]]:
