@@ -353,6 +353,32 @@ def _jsonable(value: Any) -> Any:
     return value
 
 
+def fleet_positions(trajectories: list[Trajectory], t: np.ndarray) -> np.ndarray:
+    """Positions ``(N, K, d)`` of ``N`` trajectories at the same times ``t (K,)``, each as
+    :meth:`Trajectory.position` gives them. The trajectories of a fleet plan share their
+    segment times, so those that do are evaluated together: per instant, the Bernstein weights
+    of its segment (eq. 8) times every trajectory's control points of that segment (eq. 7)."""
+    t = np.asarray(t, dtype=float)
+    out = np.empty((len(trajectories), t.size, trajectories[0].dims))
+    groups: dict[tuple[tuple[float, float, int], ...], list[int]] = {}
+    for i, tr in enumerate(trajectories):
+        key = tuple((s.t0, s.duration, s.degree) for s in tr.segments)
+        groups.setdefault(key, []).append(i)
+    for key, members in groups.items():
+        degree = key[0][2]
+        if any(k[2] != degree for k in key):  # pieces of several degrees: one at a time
+            for i in members:
+                out[i] = trajectories[i].position(t)
+            continue
+        starts = np.array([k[0] for k in key])
+        durations = np.array([k[1] for k in key])
+        idx = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, len(key) - 1)
+        tau = np.clip((t - starts[idx]) / durations[idx], 0.0, 1.0)
+        cps = np.array([[s.control_points for s in trajectories[i].segments] for i in members])
+        out[members] = np.einsum("kc,gkcd->gkd", bezier.bernstein(degree, tau), cps[:, idx])
+    return out
+
+
 PAIR_CHUNK = 256  # drone pairs per numpy block: bounds the memory of a 200-drone fleet
 
 

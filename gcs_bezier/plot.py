@@ -24,7 +24,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Rectangle
 
-from .plan import Plan, min_pair_distance
+from .plan import Plan, fleet_positions, min_pair_distance
 
 if TYPE_CHECKING:
     from .checker import CheckReport
@@ -63,7 +63,7 @@ class Samples:
 def sample_plan(plan: Plan, n: int = SAMPLES) -> Samples:
     """Positions and velocities of every drone at ``n`` instants over ``[0, plan.t_end]``."""
     t = np.linspace(0.0, plan.t_end, n)
-    pos = np.stack([tr.position(t) for tr in plan.trajectories])
+    pos = fleet_positions(plan.trajectories, t)
     vel = np.stack([tr.velocity(t) for tr in plan.trajectories])
     return Samples(t, pos, vel)
 

@@ -10,7 +10,8 @@ with the machine and the command, as a markdown table.
 
 Cases: the paper's example 1 (planning alone, ``stats.solve_time_s``), its replan at 5.6 s
 (walker1 appears; planning and certification, as the service waits for it), the exact check of
-its first plan, example 2 (minimum time, planning alone), swap16 and swap50.
+its first plan, example 2 (minimum time, planning alone), swap16 and swap50, and swap50's
+replan half way (as bench_replan.py's: planning from the plan flown, and certification).
 
     python scripts/bench_ab.py 03e1457
     python scripts/bench_ab.py HEAD~3 --repeat 60
@@ -69,6 +70,7 @@ def cases(pkg: str) -> dict[str, Callable[[], float]]:
     }
     ex1 = ms["paper_ex1_two_drones"]
     first = fleet.plan_mission(replan.world_at(ex1, 0.0)).plan
+    swap50 = fleet.plan_mission(ms["swap50"]).plan
 
     def timed(fn: Callable[[], object]) -> float:
         t = time.perf_counter()
@@ -82,6 +84,9 @@ def cases(pkg: str) -> dict[str, Callable[[], float]]:
         "example 2": lambda: fleet.plan_mission(ms["paper_ex2_five_drones"]).stats["solve_time_s"],
         "swap16": lambda: fleet.plan_mission(ms["swap16"]).stats["solve_time_s"],
         "swap50": lambda: fleet.plan_mission(ms["swap50"]).stats["solve_time_s"],
+        "swap50 replan": lambda: timed(
+            lambda: replan.replan(ms["swap50"], swap50, 0.5 * swap50.t_end)
+        ),
     }
 
 

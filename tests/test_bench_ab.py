@@ -36,7 +36,12 @@ def test_bench_ab_times_both_packages_and_prints_a_ratio_per_case(capsys: Any) -
             del sys.modules[name]
     lines = capsys.readouterr().out.splitlines()
     rows = [line for line in lines if line.startswith(("| example", "| swap"))]
-    assert [r.split("|")[1].strip() for r in rows] == [*bench.REPEATS, "swap16", "swap50"]
+    assert [r.split("|")[1].strip() for r in rows] == [
+        *bench.REPEATS,
+        "swap16",
+        "swap50",
+        "swap50 replan",
+    ]
     for r in rows:
         ratio = float(r.split("|")[4])
         assert math.isfinite(ratio) and ratio > 0

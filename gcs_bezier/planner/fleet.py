@@ -22,7 +22,7 @@ from ..boxes import close_box_pairs
 from ..budget import budget_record, budgeted
 from ..checker import CheckReport, check_plan
 from ..mission import Mission, MissionError, Obstacle, parse_constraints
-from ..plan import BezierSegment, Certified, Plan, Trajectory
+from ..plan import BezierSegment, Certified, Plan, Trajectory, fleet_positions
 from .basis import make_basis
 from .numbers import stat
 from .pieces import make_library
@@ -389,7 +389,7 @@ def _warm_start(qp: FleetQP, initial: Plan, duration: float) -> None:
     """Start ``qp`` from ``initial``'s trajectories, sampled a few times per control point."""
     basis = qp.p.basis
     tau = np.linspace(0.0, 1.0, 2 * basis.segments * (basis.degree + 1))
-    pts = np.stack([initial.trajectory(i).position(tau * duration) for i in qp.p.ids])
+    pts = fleet_positions([initial.trajectory(i) for i in qp.p.ids], tau * duration)
     qp.warm_start(tau, pts[..., : qp.p.dims], duration)
 
 
