@@ -9,7 +9,8 @@ prints per case the medians and the ratio of this tree to the revision (below 1:
 with the machine and the command, as a markdown table.
 
 Cases: the paper's example 1 (planning alone, ``stats.solve_time_s``), its replan at 5.6 s
-(walker1 appears; planning and certification, as the service waits for it), the exact check of
+(walker1 appears; planning and certification, as the service waits for it) and its second
+at 6.8 s from the plan the first gave (walker2 appears), the exact check of
 its first plan, example 2 (minimum time, planning alone), swap16 and swap50, and swap50's
 replan half way (as bench_replan.py's: planning from the plan flown, and certification).
 
@@ -40,7 +41,13 @@ from gcs_bezier.bench import machine_line  # noqa: E402
 
 OLD = "gcs_bezier_rev"  # the revision's package, renamed: its imports are relative
 EXAMPLES = ("paper_ex1_two_drones", "paper_ex2_five_drones", "swap16", "swap50")
-REPEATS = {"example 1": 60, "example 1 replan": 40, "example 1 check": 40, "example 2": 20}
+REPEATS = {
+    "example 1": 60,
+    "example 1 replan": 40,
+    "example 1 second replan": 40,
+    "example 1 check": 40,
+    "example 2": 20,
+}
 
 
 def extract(rev: str, into: Path) -> None:
@@ -70,6 +77,7 @@ def cases(pkg: str) -> dict[str, Callable[[], float]]:
     }
     ex1 = ms["paper_ex1_two_drones"]
     first = fleet.plan_mission(replan.world_at(ex1, 0.0)).plan
+    after = replan.replan(ex1, first, 5.6).plan  # flown from 5.6 s on
     swap50 = fleet.plan_mission(ms["swap50"]).plan
 
     def timed(fn: Callable[[], object]) -> float:
@@ -80,6 +88,7 @@ def cases(pkg: str) -> dict[str, Callable[[], float]]:
     return {
         "example 1": lambda: fleet.plan_mission(ex1).stats["solve_time_s"],
         "example 1 replan": lambda: timed(lambda: replan.replan(ex1, first, 5.6)),
+        "example 1 second replan": lambda: timed(lambda: replan.replan(ex1, after, 6.8)),
         "example 1 check": lambda: timed(lambda: checker.check_plan(first, ex1)),
         "example 2": lambda: fleet.plan_mission(ms["paper_ex2_five_drones"]).stats["solve_time_s"],
         "swap16": lambda: fleet.plan_mission(ms["swap16"]).stats["solve_time_s"],

@@ -4,7 +4,8 @@ median and worst wall time of one replan, planning and certification together, n
 first plan of the same mission, as a markdown table with the machine and the command.
 
 Missions: the paper's example 1 planned at t = 0 with the obstacles known then and replanned
-at 5.6 s (walker1 appears; the paper: 146 ms), and the first 10 drones of swap16 and all of
+at 5.6 s (walker1 appears; the paper: 146 ms), then from that plan at 6.8 s (walker2 appears;
+its "first plan" column is still the plan at t = 0), and the first 10 drones of swap16 and all of
 swap50 replanned half way with nothing new (the cost of a replan itself). Warm: a replan as the
 service makes it (started from the plan flown; the straight lines only if that finds none);
 cold: the same piece planned from the straight lines alone. Both include the exact check.
@@ -55,9 +56,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--repeat", type=int, default=7, help="runs per row (default 7)")
     args = p.parse_args(argv)
     cases = [
-        ("paper_ex1_two_drones", _mission("paper_ex1_two_drones"), 5.6),
-        ("swap16, first 10 drones", _mission("swap16", 10), None),
-        ("swap50", _mission("swap50"), None),
+        ("paper_ex1_two_drones", _mission("paper_ex1_two_drones"), 5.6, None),
+        ("paper_ex1_two_drones, second", _mission("paper_ex1_two_drones"), 6.8, 5.6),
+        ("swap16, first 10 drones", _mission("swap16", 10), None, None),
+        ("swap50", _mission("swap50"), None, None),
     ]
     print(machine_line())
     print(f"`{shlex.join(['python', 'scripts/bench_replan.py', *sys.argv[1:]])}`\n")
@@ -66,14 +68,16 @@ def main(argv: list[str] | None = None) -> int:
         "| warm max [ms] | warm certified | cold replan median [ms] | cold certified |"
     )
     print("|---|---|---|---|---|---|---|---|---|")
-    for name, m, t_s in cases:
+    for name, m, t_s, after in cases:
         m0 = world_at(m, 0.0)
         first_med, _, r0 = _timed(lambda m0=m0: plan_mission(m0), args.repeat)
         assert r0.plan is not None, r0.reason
+        flown = r0.plan if after is None else replan(m, r0.plan, after).plan
+        assert flown is not None
         t_s = t_s if t_s is not None else 0.5 * r0.plan.t_end
-        med, worst, r = _timed(lambda m=m, r0=r0, t_s=t_s: replan(m, r0.plan, t_s), args.repeat)
+        med, worst, r = _timed(lambda m=m, f=flown, t_s=t_s: replan(m, f, t_s), args.repeat)
         cold_med, _, c = _timed(
-            lambda m=m, r0=r0, t_s=t_s: plan_mission(from_switch(m, r0.plan, t_s)), args.repeat
+            lambda m=m, f=flown, t_s=t_s: plan_mission(from_switch(m, f, t_s)), args.repeat
         )
         print(f"| {name} | {len(m.drones)} | {t_s:.2f} | {first_med * 1000:.1f} | "
               f"{med * 1000:.1f} | {worst * 1000:.1f} | {'yes' if r.plan else 'no'} | "

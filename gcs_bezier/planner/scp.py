@@ -158,7 +158,8 @@ class _Items:
         self.masked = not self.group_mask.all()  # a cylinder: some axis left out
         self.size = len(ga) * self.segments * len(self.pieces)  # base items in all
         # the drone-obstacle base items (after every pair's): never screened
-        self.obstacle_items = np.arange(self.n_pairs * self.segments * len(self.pieces), self.size)
+        self.obstacle_items_from = self.n_pairs * self.segments * len(self.pieces)
+        self.obstacle_items = np.arange(self.obstacle_items_from, self.size)
         self.active = np.zeros(0, dtype=int)  # base items activated so far (sorted)
         # active items (rows of the QP)
         self.item_base = np.zeros(0, dtype=int)
@@ -302,19 +303,25 @@ class FleetQP:
         at normalised times ``tau (K,)`` (:func:`~.basis.fit_free_points`), not from the
         straight lines: a replan starts from the plan the drones fly, so its first directions
         come from where they are headed (a straight line from a drone at speed may lead to
-        the wrong side of an obstacle its momentum cannot turn away from). Each piece keeps
-        the better of its first direction and the one that separates the fitted curves
-        themselves (:func:`~.directions.best_directions`): on example 1's replan at 5.6 s one
-        SCP iteration fewer."""
+        the wrong side of an obstacle its momentum cannot turn away from). Each piece of a
+        drone pair keeps the better of its first direction and the one that separates the
+        fitted curves themselves (:func:`~.directions.best_directions`): the plan flown keeps
+        the pairs apart. A drone-obstacle piece keeps its first one: a new obstacle may lie
+        across the plan flown, where the fitted curve has no separating direction worth the
+        name (taken for every piece, 6 of 24 replans with an obstacle that appears, examples
+        1, 2 and swap16 at three instants each, found no certified plan warm, against 2 of 24
+        cold, and took 176 SCP iterations against 153)."""
         z = fit_free_points(self.p.basis, tau, points, self.boundary(duration))
         self.z = z.ravel()
         cps = self.control_points(self.z, duration)
         self._start_items(cps, duration)
         it = self.items
-        if len(it.item_base):
-            grp, seg = it.base_group(it.item_base), it.base_seg(it.item_base)
-            rel = self.relative_points(cps, duration, grp, seg, it.item_piece)
-            it.direction = best_directions(rel, it.direction)
+        pair = it.item_base < it.obstacle_items_from
+        if pair.any():
+            base = it.item_base[pair]
+            grp, seg = it.base_group(base), it.base_seg(base)
+            rel = self.relative_points(cps, duration, grp, seg, it.item_piece[pair])
+            it.direction[pair] = best_directions(rel, it.direction[pair])
 
     # ----------------------------------------------------------------- items and directions
     def _candidates(self, cps: np.ndarray) -> np.ndarray:
