@@ -207,6 +207,7 @@ def test_defaults_fill_zeros() -> None:
     assert d1.link is None and d1.system_id is None
     assert m.frame == "ned" and m.origin is None
     assert m.planner.max_iterations == 30 and m.planner.tolerance == 1e-3
+    assert m.planner.replan_tolerance == 5e-3
     assert m.obstacle("pillar").velocity == (0.0, 0.0)
     assert m.obstacle("w").velocity == (0.0, 0.0, 0.0)
     assert m.obstacle("w").appear_at == 0.0
@@ -510,6 +511,7 @@ def test_degree_too_high() -> None:
         ("cost_derivative", 5, "<= 4"),
         ("max_iterations", 0, ">= 1"),
         ("tolerance", 0.0, "> 0"),
+        ("replan_tolerance", -1e-3, "> 0"),
     ],
 )
 def test_planner_ranges(field: str, value: Any, fragment: str) -> None:

@@ -335,3 +335,19 @@ def test_braking_from_a_measured_state(mission: Mission, first: Plan) -> None:
     fast = (p, np.array([2.99, 0.0]), np.array([3.0, 0.0]))  # at v_max, accelerating hard
     b = braking_plan(first, mission, T_SWITCH, tracking_tolerance=0.1, states={"d2": fast})
     assert b.plan is None and "no braking duration" in b.reason and not b.stops
+
+
+def test_a_replan_is_planned_to_the_replan_tolerance(mission: Mission, first: Plan) -> None:
+    """The piece after the switch stops at ``planner.replan_tolerance``: a looser one stops in
+    no more SCP iterations, and both are certified by the exact checker."""
+    assert from_switch(mission, first, 5.6).planner.tolerance == mission.planner.replan_tolerance
+    iterations = []
+    for tol in (1e-4, 5e-2):
+        data = mission_to_dict(mission)
+        data["planner"]["replan_tolerance"] = tol
+        world = from_switch(parse_mission(data), first, 5.6)
+        assert world.planner.tolerance == tol
+        r = plan_mission(world, initial=since(first, 5.6))
+        assert r.certified and check_plan(r.plan, world).ok
+        iterations.append(r.stats["iterations"])
+    assert iterations[1] < iterations[0], iterations

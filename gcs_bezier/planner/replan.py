@@ -208,7 +208,8 @@ def from_switch(
 ) -> Mission:
     """The mission from ``t_switch`` on (times from there): the world known at ``known_at``
     (:func:`world_at`), every drone starting from its state then (the plan's, or the measured
-    one in ``states``), the goals and arrival time unchanged."""
+    one in ``states``), the goals and arrival time unchanged, planned to the mission's
+    ``planner.replan_tolerance``."""
     remaining = plan.t_end - t_switch
     if not (0.0 <= t_switch and remaining >= MIN_REMAINING):
         raise ValueError(
@@ -218,6 +219,7 @@ def from_switch(
     data = _world_data(mission, t_switch, known_at)  # validated once, below
     data["name"] = f"{mission.name}-replan-{t_switch:g}"
     data["planner"]["duration"] = float(remaining)
+    data["planner"]["tolerance"] = mission.planner.replan_tolerance
     given = states or {}
     for d in data["drones"]:
         p, v, a = given.get(d["id"]) or state_at(plan.trajectory(d["id"]), t_switch)
