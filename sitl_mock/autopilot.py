@@ -27,6 +27,7 @@ uploaded fence items, kept across reboots), ``stats`` (counters), ``config``.
 from __future__ import annotations
 
 import math
+import random
 from dataclasses import dataclass, replace
 
 from pymavlink.dialects.v20 import common as mavlink
@@ -120,7 +121,9 @@ class Autopilot:
             self.model_kind, self.params, seed=config.seed, wind=config.wind, noise=config.noise
         )
         self.behaviour = make_behaviour(self)
-        self.streams = telemetry.Streams(self.behaviour.default_rates)
+        # where in each interval its messages fall (telemetry.Streams), from its seed
+        self.phase = random.Random(f"stream phase {config.seed}").random()
+        self.streams = telemetry.Streams(self.behaviour.default_rates, self.phase)
         # the fence items survive a reboot (stored like the parameters)
         self.fence = FenceServer(self.behaviour.fence_rules, self.behaviour.on_fence_loaded)
         self._boot(config.boot_time)
@@ -134,7 +137,7 @@ class Autopilot:
         self.mode = self.behaviour.boot_mode
         self.physics.reset()
         self.streams.reset(now)
-        self._next_heartbeat = float(now)
+        self._next_heartbeat = float(now) + self.phase * telemetry.HEARTBEAT_INTERVAL
         self.home = self.local_origin
         self.home_local = (0.0, 0.0, 0.0)
         self.battery_remaining = 100.0

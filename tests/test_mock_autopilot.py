@@ -240,8 +240,12 @@ def test_px4_arming_in_offboard_without_stream_is_temporarily_rejected() -> None
     hover_sp(sim)()
     sim.run(1.2)
     assert sim.arm() == M.MAV_RESULT_TEMPORARILY_REJECTED
-    sys_status = sim.tel_of("SYS_STATUS")[-1]
-    assert not sys_status.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK
+    stale = sim.t
+    sim.run(1.0)  # SYS_STATUS at 1 Hz: the next one, at the vehicle's phase, says so too
+    sys_status = sim.tel_of("SYS_STATUS", stale)
+    assert sys_status and not sys_status[-1].onboard_control_sensors_health & (
+        M.MAV_SYS_STATUS_PREARM_CHECK
+    )
     # forced arming skips the check
     assert sim.arm(force=True) == M.MAV_RESULT_ACCEPTED
 
@@ -585,6 +589,33 @@ def test_set_message_interval_rates_off_and_default() -> None:
     t0 = sim.t
     sim.run(1.0)
     assert len(sim.tel_of("ALTITUDE", t0)) == pytest.approx(10, abs=1)
+
+
+def test_vehicles_stream_at_their_own_phase_and_keep_it_when_a_rate_is_set() -> None:
+    """Vehicles of one fleet (their seeds apart) send LOCAL_POSITION_NED on different physics
+    steps, each within one interval of boot at its phase; a new rate for a running stream
+    counts from its last message (PX4's MavlinkStream), one that was off starts at once."""
+    sims = [Sim(index=i, seed=i) for i in range(8)]
+    firsts = []
+    for sim in sims:
+        sim.run(0.2)
+        t_first = next(t for t, m in sim.tel if m.get_type() == "LOCAL_POSITION_NED")
+        assert t_first == pytest.approx(sim.ap.phase / 30.0, abs=DT + 1e-9)
+        firsts.append(round(t_first / DT))
+    assert len(set(firsts)) >= 4, firsts  # over the 8 steps of a 30 Hz interval (before: 1)
+    sim = sims[0]
+    lpn = M.MAVLINK_MSG_ID_LOCAL_POSITION_NED
+    last = max(t for t, m in sim.tel if m.get_type() == "LOCAL_POSITION_NED")
+    sim.cmd(M.MAV_CMD_SET_MESSAGE_INTERVAL, lpn, 100000)  # 10 Hz
+    t0 = sim.t
+    sim.run(0.3)
+    nxt = min(t for t, m in sim.tel if m.get_type() == "LOCAL_POSITION_NED" and t > t0)
+    assert nxt == pytest.approx(last + 0.1, abs=DT + 1e-9)
+    alt = M.MAVLINK_MSG_ID_ALTITUDE  # off until asked
+    sim.cmd(M.MAV_CMD_SET_MESSAGE_INTERVAL, alt, 100000)
+    t0 = sim.t
+    sim.run(0.05)
+    assert min(t for t, m in sim.tel if m.get_type() == "ALTITUDE") <= t0 + DT + 1e-9
 
 
 def test_ping_and_timesync() -> None:
