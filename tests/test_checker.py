@@ -15,6 +15,7 @@ from gcs_bezier import bezier
 from gcs_bezier.checker import check_plan, min_of_bezier
 from gcs_bezier.checker.minimum import PRESPLIT_UP_TO, branch_and_bound
 from gcs_bezier.checker.separation import squared_norm
+from gcs_bezier.checker.structure import _end_states
 from gcs_bezier.mission import Mission, parse_mission
 from gcs_bezier.plan import BezierSegment, Plan, Trajectory
 
@@ -406,6 +407,20 @@ def test_broken_boundary_conditions_are_problems() -> None:
     drones[0]["start"]["position"] = [0.0, 1e-7, 0.0]
     drones[0]["goal"]["velocity"] = [0.0, 0.0, 0.0]
     assert check_plan(plan_of([tr]), mission_for([tr], drones=drones)).ok
+
+
+@pytest.mark.parametrize("degree", [1, 2, 3, 6, 8])
+def test_end_states_are_the_ends_of_the_derivative_curves(degree: int) -> None:
+    """Eq. 21's differences of the end control points, against the derivative curves' own
+    end points (``bezier.derivative``) at both ends; zero acceleration for a line."""
+    rng = np.random.default_rng(degree)
+    cp, duration = rng.uniform(-3.0, 3.0, (degree + 1, 3)), float(rng.uniform(0.5, 4.0))
+    for at_end in (False, True):
+        idx = -1 if at_end else 0
+        want = [cp[idx], *(bezier.derivative(cp, k, duration)[idx] for k in (1, 2) if k <= degree)]
+        want += [np.zeros(3)] * (3 - len(want))
+        for got, w in zip(_end_states(cp, duration, at_end), want, strict=True):
+            np.testing.assert_allclose(got, w, rtol=1e-12, atol=1e-12)
 
 
 def test_c2_discontinuous_join_is_a_problem() -> None:

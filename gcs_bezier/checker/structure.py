@@ -7,7 +7,6 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .. import bezier
 from ..plan import Plan, Trajectory
 from .curves import TIME_TOL, vec
 from .report import fmt_point
@@ -19,16 +18,14 @@ __all__ = ["check_structure"]
 
 
 def _end_states(seg_cp: np.ndarray, duration: float, at_end: bool) -> list[np.ndarray]:
-    """Position, velocity, acceleration at the start or end of a segment (eq. 10, 21)."""
-    idx = -1 if at_end else 0
-    out = [seg_cp[idx]]
+    """Position, velocity, acceleration at the start or end of a segment (eq. 10): the end
+    control points of the curve and of its derivatives, eq. 21's differences of the last
+    three control points (not the whole derivative curves, which cost more than the check)."""
     n = seg_cp.shape[0] - 1
-    for order in (1, 2):
-        if order <= n:
-            out.append(bezier.derivative(seg_cp, order, duration)[idx])
-        else:
-            out.append(np.zeros(seg_cp.shape[1]))
-    return out
+    p = seg_cp[::-1] if at_end else seg_cp  # the end: the same differences backwards
+    vel = (p[0] - p[1] if at_end else p[1] - p[0]) * (n / duration)
+    acc = (p[2] - 2.0 * p[1] + p[0]) * (n * (n - 1) / duration**2) if n >= 2 else 0.0 * p[0]
+    return [p[0], vel, acc]
 
 
 _STATES = ("position", "velocity", "acceleration")
@@ -112,8 +109,8 @@ def _check_joins(tr: Trajectory, bc_tol: float, problems: list[str]) -> None:
             )
         a = _end_states(np.asarray(prev.control_points, float), prev.duration, True)
         b = _end_states(np.asarray(cur.control_points, float), cur.duration, False)
-        for name, x, y in zip(_STATES, a, b, strict=True):
-            err = float(np.max(np.abs(x - y)))
+        errs = np.abs(np.array(a) - np.array(b)).max(axis=1).tolist()
+        for name, err in zip(_STATES, errs, strict=True):
             if not err <= bc_tol:
                 problems.append(
                     f"drone {tr.id}: {name} jumps by {err:.3g} at the join of segments "
@@ -125,26 +122,28 @@ def _check_ends(tr: Trajectory, md: Drone, bc_tol: float, problems: list[str]) -
     """The first segment starts in the mission drone ``md``'s start state, the last ends in its
     goal state (position, velocity, acceleration)."""
     first, last = tr.segments[0], tr.segments[-1]
-    ends = (
-        (
-            "start",
-            md.start,
-            _end_states(np.asarray(first.control_points, float), first.duration, False),
-        ),
-        ("goal", md.goal, _end_states(np.asarray(last.control_points, float), last.duration, True)),
-    )
-    for label, state, got in ends:
-        want = (state.position, state.velocity, state.acceleration)
-        for name, x, raw in zip(_STATES, got, want, strict=True):
-            y = vec(raw)
-            if y.shape != x.shape:
-                problems.append(
-                    f"drone {tr.id}: mission {label} {name} has {y.size} numbers, plan has {x.size}"
-                )
-                continue
-            err = float(np.max(np.abs(x - y)))
-            if not err <= bc_tol:
-                problems.append(
-                    f"drone {tr.id}: {label} {name} {fmt_point(x)} != mission {fmt_point(y)} "
-                    f"(error {err:.3g} > {bc_tol:g})"
-                )
+    got = _end_states(np.asarray(first.control_points, float), first.duration, False)
+    got += _end_states(np.asarray(last.control_points, float), last.duration, True)
+    want = [
+        vec(v) for st in (md.start, md.goal) for v in (st.position, st.velocity, st.acceleration)
+    ]
+    names = [(label, name) for label in ("start", "goal") for name in _STATES]
+    sized = [k for k in range(6) if want[k].shape == got[k].shape]
+    for k in range(6):
+        if k not in sized:
+            label, name = names[k]
+            problems.append(
+                f"drone {tr.id}: mission {label} {name} has {want[k].size} numbers, plan has "
+                f"{got[k].size}"
+            )
+    if not sized:
+        return
+    # one array operation for the drone's six states: this runs for every drone of a plan
+    err = np.abs(np.array([got[k] for k in sized]) - np.array([want[k] for k in sized])).max(1)
+    for k, e in zip(sized, err.tolist(), strict=True):
+        if not e <= bc_tol:
+            label, name = names[k]
+            problems.append(
+                f"drone {tr.id}: {label} {name} {fmt_point(got[k])} != mission "
+                f"{fmt_point(want[k])} (error {e:.3g} > {bc_tol:g})"
+            )
