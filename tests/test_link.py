@@ -687,3 +687,58 @@ def test_confirmations_wait_in_the_vehicle_s_seconds_when_it_runs_slow() -> None
     confirmation would always time out (seen flying 50 mock drones at 0.2)."""
     assert DroneLink("udpout://127.0.0.1:9", clock_rate=0.2).confirm_timeout == pytest.approx(15.0)
     assert DroneLink("udpout://127.0.0.1:9", clock_rate=4.0).confirm_timeout == 3.0
+
+
+def _dropping(ap: Any, drop: Any) -> None:
+    """Make mock vehicle ``ap`` leave out of its replies every message ``drop(msg, reply)``
+    names (a lossy link that loses exactly those)."""
+    handle = ap.handle
+    ap.handle = lambda msg, now: [r for r in handle(msg, now) if not drop(msg, r)]
+
+
+def _takeoff_ack(msg: Any, reply: Any) -> bool:
+    return reply.get_type() == "COMMAND_ACK" and reply.command == mavlink.MAV_CMD_NAV_TAKEOFF
+
+
+def test_a_takeoff_whose_acks_are_all_lost_is_confirmed_by_telemetry() -> None:
+    """Every COMMAND_ACK of NAV_TAKEOFF lost (at 10% loss both ways, all four attempts' were
+    once, in CI): the climb the telemetry shows is the answer."""
+
+    async def main() -> None:
+        port = free_port_block(1)
+        async with MockFleet(1, speed_factor=10, base_port=port, **IDEAL_FAST) as fleet:
+            _dropping(fleet.vehicles[0], _takeoff_ack)
+            async with DroneLink(f"udpin://127.0.0.1:{port}", command_timeout=0.2) as link:
+                await link.wait_ready(5)
+                assert (await link.arm()).ok
+                res = await link.takeoff(3.0)
+                assert res.ok and res.confirmed, res
+                assert res.ack is not None and res.ack.result is None
+                assert res.ack.attempts == 4 and "no ACK" in res.detail
+                await link.wait_until(lambda st: st.position[2] < -2.0, 5.0, "climbing")
+
+    run(main())
+
+
+def test_a_takeoff_neither_acked_nor_flown_is_a_timeout() -> None:
+    """NAV_TAKEOFF lost on the way to the vehicle every time: no ACK and no climb, so it
+    fails, and says it timed out."""
+
+    async def main() -> None:
+        port = free_port_block(1)
+        async with MockFleet(1, speed_factor=10, base_port=port, **IDEAL_FAST) as fleet:
+            ap = fleet.vehicles[0]
+            handle = ap.handle
+            takeoff = mavlink.MAV_CMD_NAV_TAKEOFF
+            ap.handle = lambda msg, now: (
+                [] if getattr(msg, "command", None) == takeoff else handle(msg, now)
+            )
+            async with DroneLink(f"udpin://127.0.0.1:{port}", command_timeout=0.2) as link:
+                await link.wait_ready(5)
+                assert (await link.arm()).ok
+                res = await link.takeoff(3.0, timeout=1.5)
+                assert not res.ok and not res.confirmed
+                assert "TIMEOUT" in res.detail, res
+                assert fleet.truth()[0].down > -0.1  # still on the ground
+
+    run(main())

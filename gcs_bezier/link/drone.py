@@ -517,12 +517,20 @@ class DroneLink:
         timeout: float | None,
     ) -> ActionResult:
         """Send a command and wait for a message (registered before sending) that shows its
-        effect; ok only with both an ACCEPTED ACK and the confirmation."""
+        effect; ok with both an ACCEPTED ACK and the confirmation, or with the confirmation
+        alone when no ACK came back to any retry (a lossy link: the vehicle's telemetry shows
+        what it did, a refusal would have been ACKed)."""
         timeout = self.confirm_timeout if timeout is None else timeout
         since = time.monotonic()
         confirm = asyncio.ensure_future(self.conn.wait_message(check, timeout, what))
         try:
             ack = await self.command_long(command, *params)
+            if ack.result is None:
+                try:
+                    await confirm
+                    return ActionResult(True, ack, True, f"{what}: confirmed, no ACK came")
+                except LinkTimeout:
+                    pass  # reported as the timeout it is, below
             if not ack.accepted:
                 text = self.state.last_statustext(since)
                 if not text:  # the reason (STATUSTEXT) may follow the ACK by a moment
