@@ -244,7 +244,8 @@ class PlannerConfig(_Model):
     constraints: Annotated[str, Strict()] = "adaptive"
     max_iterations: Int = Field(default=30, ge=1, le=1000)
     tolerance: Num = Field(default=1e-3, gt=0.0, le=lim.MAX_POSITION)
-    #: ``tolerance`` of a replan in flight, which races its switch instant: on 26 replans with
+    #: ``tolerance`` of a replan from a switch in flight (planner.replan.from_switch; not the
+    #: receding horizon's periodic plans), which races that instant: on 26 replans with
     #: an obstacle that appears, 5e-3 took 18% fewer SCP iterations than 1e-3 for costs 0.24%
     #: higher in all (docs/mission-format.md)
     replan_tolerance: Num = Field(default=5e-3, gt=0.0, le=lim.MAX_POSITION)

@@ -128,10 +128,11 @@ def _check_ends(tr: Trajectory, md: Drone, bc_tol: float, problems: list[str]) -
         vec(v) for st in (md.start, md.goal) for v in (st.position, st.velocity, st.acceleration)
     ]
     names = [(label, name) for label in ("start", "goal") for name in _STATES]
-    sized = [k for k in range(6) if want[k].shape == got[k].shape]
-    for k in range(6):
-        if k not in sized:
-            label, name = names[k]
+    sized = []
+    for k, (label, name) in enumerate(names):
+        if want[k].shape == got[k].shape:
+            sized.append(k)
+        else:
             problems.append(
                 f"drone {tr.id}: mission {label} {name} has {want[k].size} numbers, plan has "
                 f"{got[k].size}"

@@ -76,7 +76,7 @@ class Monitor:
 
     def _table(self) -> PositionTable:
         n = len(self.ctx.agents)
-        if self._positions is None or len(self._positions.measured) != n:
+        if self._positions is None or len(self._positions.position) != n:
             self._positions = PositionTable(n)
         return self._positions
 

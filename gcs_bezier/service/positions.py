@@ -19,15 +19,13 @@ FAR = 1e150
 
 
 class PositionTable:
-    """Per drone: fleet-frame position, velocity and the local time it was measured at
-    (``nan`` until its first sample)."""
+    """Per drone: fleet-frame position (``nan`` until its first sample), velocity and the
+    local time it was measured at."""
 
     def __init__(self, n: int) -> None:
         self.position = np.full((n, 3), np.nan)
-        self.velocity = np.zeros((n, 3))
-        self.measured = np.full(n, np.nan)
-        # the same, ready for the search on every sample: FAR without a sample; no motion
-        # without a measuring instant (so its instant may be any number: 0)
+        # for the search on every sample: the positions with FAR for none; each velocity, zero
+        # without a measuring instant (which may then be any number: 0)
         self._where = np.full((n, 3), FAR)
         self._motion = np.zeros((n, 3))
         self._instant = np.zeros(n)
@@ -41,18 +39,13 @@ class PositionTable:
     ) -> None:
         """Drone ``i`` measured ``position`` (fleet frame) with ``velocity`` at ``measured``
         (local monotonic s; None: moved nowhere)."""
-        self.position[i] = position
-        self.velocity[i] = (0.0, 0.0, 0.0) if velocity is None else velocity
-        self.measured[i] = np.nan if measured is None else measured
-        self._where[i] = position
-        self._motion[i] = 0.0 if measured is None else self.velocity[i]
+        self.position[i] = self._where[i] = position
+        self._motion[i] = 0.0 if measured is None or velocity is None else velocity
         self._instant[i] = 0.0 if measured is None else measured
 
     def forget(self, i: int) -> None:
         """Drone ``i`` has no sample any more (lost: its last one is no measure of now)."""
         self.position[i] = np.nan
-        self.velocity[i] = 0.0
-        self.measured[i] = np.nan
         self._where[i] = FAR
         self._motion[i] = 0.0
         self._instant[i] = 0.0
