@@ -40,15 +40,39 @@ def _readonly(a: np.ndarray) -> np.ndarray:
     return a
 
 
+@cache
+def _binomials(n: int) -> tuple[float, ...]:
+    return tuple(float(comb(n, k)) for k in range(n + 1))
+
+
+@cache
+def _exponents(n: int) -> tuple[np.ndarray, np.ndarray]:
+    i = np.arange(n + 1)
+    return _readonly(i), _readonly(n - i)
+
+
 def bernstein(n: int, tau: np.ndarray | float) -> np.ndarray:
     """Bernstein basis ``B_{i,n}(tau) = C(n,i) (1-tau)^(n-i) tau^i`` (eq. 8).
 
     Returns shape ``tau.shape + (n + 1,)``.
     """
+    if isinstance(tau, float):  # one instant (the receive and setpoint paths): plain floats
+        return np.array(_bernstein_at(n, tau))
     tau = np.asarray(tau, dtype=float)[..., None]
-    i = np.arange(n + 1)
-    coef = np.array([comb(n, k) for k in i], dtype=float)
-    return coef * (1.0 - tau) ** (n - i) * tau**i
+    i, n_i = _exponents(n)
+    return np.array(_binomials(n)) * (1.0 - tau) ** n_i * tau**i
+
+
+def _bernstein_at(n: int, tau: float) -> list[float]:
+    """Eq. 8 at one ``tau`` by running products of ``tau`` and ``1 - tau``."""
+    u = 1.0 - tau
+    t_pow = [1.0] * (n + 1)
+    u_pow = [1.0] * (n + 1)
+    for k in range(1, n + 1):
+        t_pow[k] = t_pow[k - 1] * tau
+        u_pow[k] = u_pow[k - 1] * u
+    c = _binomials(n)
+    return [c[k] * u_pow[n - k] * t_pow[k] for k in range(n + 1)]
 
 
 def de_casteljau(cp: np.ndarray, tau0: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

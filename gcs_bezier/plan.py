@@ -42,9 +42,19 @@ class BezierSegment:
     def t1(self) -> float:
         return self.t0 + self.duration
 
+    _derivatives: dict[int, np.ndarray] = field(
+        default_factory=dict, init=False, repr=False, compare=False
+    )
+
     def derivative_points(self, order: int) -> np.ndarray:
-        """Control points of the ``order``-th time derivative (eq. 21)."""
-        return bezier.derivative(self.control_points, order, self.duration)
+        """Control points of the ``order``-th time derivative (eq. 21), kept once worked out
+        (the setpoint path asks for velocity and acceleration at every tick)."""
+        d = self._derivatives.get(order)
+        if d is None:
+            d = bezier.derivative(self.control_points, order, self.duration)
+            d.setflags(write=False)  # shared by every later caller
+            self._derivatives[order] = d
+        return d
 
 
 @dataclass
@@ -53,6 +63,7 @@ class Trajectory:
 
     id: str
     segments: list[BezierSegment]
+    _starts: list[float] = field(default_factory=list, init=False, repr=False, compare=False)
 
     @property
     def t_start(self) -> float:
@@ -95,7 +106,10 @@ class Trajectory:
         segs = self.segments
         if order and not segs[0].t0 <= t <= segs[-1].t1:
             return np.zeros(self.dims)
-        k = min(max(bisect.bisect_right([s.t0 for s in segs], t) - 1, 0), len(segs) - 1)
+        starts = self._starts
+        if len(starts) != len(segs):
+            starts[:] = [s.t0 for s in segs]
+        k = min(max(bisect.bisect_right(starts, t) - 1, 0), len(segs) - 1)
         seg = segs[k]
         tau = min(max((t - seg.t0) / seg.duration, 0.0), 1.0)
         cp = seg.derivative_points(order) if order else seg.control_points
