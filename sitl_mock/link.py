@@ -151,9 +151,14 @@ class VehicleLink:
         self._loop: asyncio.AbstractEventLoop | None = None
         self._closed = False
 
-    def _count_sent(self, data: bytes) -> None:
-        self.stats["tx_msgs"] += 1
+    def _count_sent(self, data: bytes, msgs: int = 1) -> None:
+        self.stats["tx_msgs"] += msgs
         self.stats["tx_bytes"] += len(data)
+
+    def _write_all(self, frames: list[bytes]) -> None:
+        """Frames sent together (one step's telemetry): one by one, as datagrams go."""
+        for data in frames:
+            self._write(data)
 
     # ------------------------------------------------------------------ lifecycle
     async def start(self) -> None:
@@ -210,8 +215,7 @@ class VehicleLink:
                 s.timestamp = now_ts
         f = self.faults
         if not f.active and not self.rebooting:
-            for m in msgs:
-                self._write(self._encode(m))
+            self._write_all([self._encode(m) for m in msgs])
             return
         now = self.clock.now()
         for m in msgs:
@@ -556,6 +560,14 @@ class TcpLink(VehicleLink):
         return f"tcp:{self.host}:{self.port}"
 
     def _write(self, data: bytes) -> None:
+        self._write_all([data])
+
+    def _write_all(self, frames: list[bytes]) -> None:
+        """One write per client for the frames of a step: a byte stream has no message
+        boundaries to keep, and a write is a system call."""
+        if not frames:
+            return
+        data = frames[0] if len(frames) == 1 else b"".join(frames)
         for w in self.server.writers:
             if w.is_closing():
                 continue
@@ -563,7 +575,7 @@ class TcpLink(VehicleLink):
                 self.stats.inc("send_errors")  # client not reading: drop, as a full buffer would
                 continue
             w.write(data)
-            self._count_sent(data)
+            self._count_sent(data, len(frames))
 
 
 def free_port_block(n: int, step: int = 1, host: str = "127.0.0.1") -> int:
