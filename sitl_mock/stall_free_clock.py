@@ -18,6 +18,10 @@ of making it stray, and a service that blocks its own loop is still seen to be l
 
 :func:`stall_free_time` installs it as ``time.monotonic`` (which asyncio's loop reads) for
 one process, and is a no-op where the kernel does not count run-queue waits.
+
+The simulator's own work can be taken out too (:meth:`StallFreeClock.exclude`): the mock's
+fleet does it for a physics step that starts behind its schedule, the share of the loop that
+the vehicles' own computers would have done (docs/sitl-mock.md).
 """
 
 from __future__ import annotations
@@ -28,7 +32,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 
-__all__ = ["REFRESH", "StallFreeClock", "stall_free_time"]
+__all__ = ["REFRESH", "StallFreeClock", "installed", "stall_free_time"]
 
 #: wall s between two reads of the kernel's count: read on every call, the clock cost a
 #: sixth of the CPU a 50-vehicle flight uses (a pread of /proc per time.monotonic); a wait
@@ -57,6 +61,7 @@ class StallFreeClock:
         self.refresh = refresh
         self._wait0 = self._read_wait()
         self._waited = 0.0
+        self.excluded = 0.0  # s of the simulator's work taken out (:meth:`exclude`)
         self._read_at = -float("inf")
         self._last = -float("inf")
 
@@ -73,11 +78,18 @@ class StallFreeClock:
         if not w - self._read_at < self.refresh:
             self._waited = self.waited()
             self._read_at = w
-        t = w - self._waited
+        t = w - self._waited - self.excluded
         if t < self._last:
             return self._last
         self._last = t
         return t
+
+    def exclude(self, seconds: float) -> None:
+        """Take ``seconds`` of work out of this clock: it stands still until the wall has
+        made them up (the simulator's physics when it runs behind, :class:`~sitl_mock.fleet.
+        MockFleet`)."""
+        if seconds > 0.0:
+            self.excluded += seconds
 
     def monotonic_ns(self) -> int:
         return int(self.monotonic() * 1e9)
@@ -99,8 +111,19 @@ def stall_free_time() -> Iterator[StallFreeClock | None]:
         yield None
         return
     time.monotonic, time.monotonic_ns = clock.monotonic, clock.monotonic_ns  # type: ignore[assignment]
+    global _installed
+    outer, _installed = _installed, clock
     try:
         yield clock
     finally:
         time.monotonic, time.monotonic_ns = wall, wall_ns  # type: ignore[assignment]
+        _installed = outer
         clock.close()
+
+
+_installed: StallFreeClock | None = None
+
+
+def installed() -> StallFreeClock | None:
+    """The clock :func:`stall_free_time` has installed, if any (None: the wall's)."""
+    return _installed

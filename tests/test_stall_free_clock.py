@@ -127,3 +127,61 @@ def test_installed_it_is_the_process_monotonic_and_then_restored() -> None:
         assert time.monotonic == clock.monotonic
         assert abs(time.monotonic_ns() * 1e-9 - time.monotonic()) < 0.01
     assert time.monotonic is wall
+
+
+def test_excluded_work_stops_the_clock_until_the_wall_makes_it_up() -> None:
+    wall = _Wall()
+    clock = StallFreeClock(wall=wall)
+    base = clock._wait0
+    clock._read_wait = lambda: base  # type: ignore[method-assign]  # never waits for a CPU
+    try:
+        assert clock.monotonic() == 100.0
+        wall.t = 100.2
+        clock.exclude(0.15)  # the simulator's share of the last 0.2 s
+        assert clock.monotonic() == pytest.approx(100.05)
+        wall.t = 100.3
+        clock.exclude(-1.0)  # nothing to take out: ignored
+        assert clock.monotonic() == pytest.approx(100.15)
+        clock.exclude(0.2)  # taken out after the clock was read: it stands still, not back
+        assert clock.monotonic() == pytest.approx(100.15)
+        wall.t = 100.6
+        assert clock.monotonic() == pytest.approx(100.25)
+    finally:
+        clock.close()
+
+
+def _fly_one_blocked(block: float) -> dict[str, float]:
+    """One mock vehicle at real time whose loop is kept busy for ``block`` wall s: its timing."""
+    import asyncio
+
+    from sitl_mock import MockFleet, free_port_block
+
+    async def main() -> dict[str, float]:
+        async with MockFleet(1, base_port=free_port_block(1), spawn="grid:5") as fleet:
+            await asyncio.sleep(0.2)
+            end = _real() + block
+            while _real() < end:  # the ground's own work, on the loop the vehicles share
+                pass
+            await asyncio.sleep(0.2)
+            return fleet.timing()
+
+    return asyncio.run(asyncio.wait_for(main(), 20.0))
+
+
+def test_a_physics_step_behind_schedule_is_left_out_of_the_installed_clock() -> None:
+    """The vehicles' physics, once behind its schedule, is taken out of the stall-free clock
+    (the vehicles' own computers would have run it); the ground's blocking stays in."""
+    from sitl_mock.stall_free_clock import installed
+
+    clock = installed()
+    assert clock is not None  # the suite's own (tests/conftest.py)
+    before, t0, w0 = clock.excluded, clock.monotonic(), _real()
+    tm = _fly_one_blocked(0.15)
+    assert tm["late_steps"] > 0 and tm["excluded_steps"] > 0
+    taken = clock.excluded - before
+    assert 0.0 < taken < tm["excluded_steps"] * 0.05  # CPU of those steps, not wall time
+    # the 0.15 s the loop was blocked is not taken out: the clock saw it go by
+    assert clock.monotonic() - t0 >= 0.5 - 0.01 and clock.monotonic() - t0 <= _real() - w0
+    with stall_free_time() as inner:
+        assert installed() is inner
+    assert installed() is clock
