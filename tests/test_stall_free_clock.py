@@ -150,20 +150,22 @@ def test_excluded_work_stops_the_clock_until_the_wall_makes_it_up() -> None:
         clock.close()
 
 
-def _fly_one_blocked(block: float) -> dict[str, float]:
-    """One mock vehicle at real time whose loop is kept busy for ``block`` wall s: its timing."""
+def _fly_one_blocked(block: float) -> tuple[dict[str, float], float]:
+    """One mock vehicle at real time whose loop is kept busy for ``block`` wall s: its timing,
+    and the CPU time of the blocking."""
     import asyncio
 
     from sitl_mock import MockFleet, free_port_block
 
-    async def main() -> dict[str, float]:
+    async def main() -> tuple[dict[str, float], float]:
         async with MockFleet(1, base_port=free_port_block(1), spawn="grid:5") as fleet:
             await asyncio.sleep(0.2)
-            end = _real() + block
+            cpu, end = time.thread_time(), _real() + block
             while _real() < end:  # the ground's own work, on the loop the vehicles share
                 pass
+            cpu = time.thread_time() - cpu
             await asyncio.sleep(0.2)
-            return fleet.timing()
+            return fleet.timing(), cpu
 
     return asyncio.run(asyncio.wait_for(main(), 20.0))
 
@@ -175,13 +177,14 @@ def test_a_physics_step_behind_schedule_is_left_out_of_the_installed_clock() -> 
 
     clock = installed()
     assert clock is not None  # the suite's own (tests/conftest.py)
-    before, t0, w0 = clock.excluded, clock.monotonic(), _real()
-    tm = _fly_one_blocked(0.15)
+    before, cpu = clock.excluded, time.thread_time()
+    tm, blocked = _fly_one_blocked(0.15)
+    cpu = time.thread_time() - cpu
     assert tm["late_steps"] > 0 and tm["excluded_steps"] > 0
     taken = clock.excluded - before
     assert 0.0 < taken < tm["excluded_steps"] * 0.05  # CPU of those steps, not wall time
-    # the 0.15 s the loop was blocked is not taken out: the clock saw it go by
-    assert clock.monotonic() - t0 >= 0.5 - 0.01 and clock.monotonic() - t0 <= _real() - w0
+    # the blocking is not taken out: what was is CPU time of this thread besides it
+    assert blocked > 0.0 and taken + blocked <= cpu + 1e-3
     with stall_free_time() as inner:
         assert installed() is inner
     assert installed() is clock
