@@ -13,7 +13,7 @@ from numpy.polynomial import Polynomial
 
 from gcs_bezier import bezier
 from gcs_bezier.checker import check_plan, min_of_bezier
-from gcs_bezier.checker.minimum import PRESPLIT_UP_TO, branch_and_bound
+from gcs_bezier.checker.minimum import FAN_UP_TO, PRESPLIT_UP_TO, branch_and_bound
 from gcs_bezier.checker.separation import squared_norm
 from gcs_bezier.checker.structure import _end_states
 from gcs_bezier.mission import Mission, parse_mission
@@ -152,6 +152,21 @@ def test_min_of_bezier_against_derivative_roots(degree: int) -> None:
         assert lower[k] <= exact + 1e-9
         assert upper[k] >= exact - 1e-9
         assert upper[k] - exact <= tol + 1e-9
+
+
+def test_min_of_bezier_halving_many_live_pieces_against_derivative_roots() -> None:
+    """More live pieces than FAN_UP_TO: the first rounds halve them (eq. 12), later ones fan
+    out; the minima still those of the derivative's roots."""
+    rng = np.random.default_rng(7)
+    cp = rng.uniform(-3.0, 3.0, (FAN_UP_TO + PRESPLIT_UP_TO, 9))
+    tol = 1e-9
+    upper, lower, _ = min_of_bezier(cp, tol)
+    for k in range(0, cp.shape[0], 31):
+        p = power_basis(cp[k])
+        crit = [r.real for r in p.deriv().roots() if abs(r.imag) < 1e-7 and 0 <= r.real <= 1]
+        exact = min(p(t) for t in [0.0, 1.0, *crit])
+        assert lower[k] <= exact + 1e-9
+        assert exact - 1e-9 <= upper[k] <= exact + tol + 1e-9
 
 
 def test_min_of_bezier_flat_and_constant_curves() -> None:

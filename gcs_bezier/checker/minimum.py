@@ -1,8 +1,9 @@
 """The exact minimiser: branch and bound on scalar Bézier curves by de Casteljau subdivision.
 
 A piece's lower bound is the minimum of its control points (convex hull, from the partition of
-unity, eq. 9); values at piece ends are attained (eq. 10); pieces are halved (eq. 11-12) until
-the gap between the best attained value and every live piece's bound is within tolerance.
+unity, eq. 9); values at piece ends are attained (eq. 10); pieces are halved (eq. 11-12), or
+cut in FAN while few are live, until the gap between the best attained value and every live
+piece's bound is within tolerance.
 """
 
 from __future__ import annotations
@@ -14,7 +15,14 @@ import numpy as np
 
 from .. import bezier
 
-__all__ = ["MAX_PIECES", "MAX_ROUNDS", "Minimum", "branch_and_bound", "min_of_bezier"]
+__all__ = [
+    "FAN_UP_TO",
+    "MAX_PIECES",
+    "MAX_ROUNDS",
+    "Minimum",
+    "branch_and_bound",
+    "min_of_bezier",
+]
 
 #: live pieces at most, over all curves of one branch-and-bound call (memory cap)
 MAX_PIECES = 1 << 18
@@ -35,6 +43,10 @@ class Minimum:
 #: inputs a subdivision round costs its Python overhead, not its arithmetic
 PRESPLIT_UP_TO = 256
 PRESPLIT = 32
+#: while at most this many pieces are live, each is cut in FAN equal pieces per round instead
+#: of halved (eq. 12): near a minimum a few pieces live, and a round costs its Python overhead
+FAN_UP_TO = 512
+FAN = 8
 
 
 @cache
@@ -65,6 +77,18 @@ def _update_best(
     best[:] = new
     best_curve[grp[hit]] = curve[hit]
     best_tau[grp[hit]] = tau[hit]
+
+
+def _fan_out(
+    pieces: np.ndarray, curve: np.ndarray, start: np.ndarray, width: np.ndarray, k: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Every piece cut into ``k`` equal pieces (eq. 12): their control points, curves, starts
+    and widths, the ``k`` of one piece together."""
+    n, m1 = pieces.shape
+    cut = (pieces @ _presplit(m1 - 1, k)).reshape(n * k, m1)
+    step = width / k
+    starts = (start[:, None] + step[:, None] * np.arange(k)).ravel()
+    return cut, np.repeat(curve, k), starts, np.repeat(step, k)
 
 
 def branch_and_bound(
@@ -154,6 +178,11 @@ def branch_and_bound(
         n_split = min(n_live, max_pieces - n_live)
         if n_split <= 0:
             break
+        if n_live <= FAN_UP_TO and n_live * FAN <= max_pieces:
+            pieces, curve, start, width = _fan_out(pieces, curve, start, width, FAN)
+            # each new piece starts at a value its curve attains (eq. 10)
+            _update_best(best, best_curve, best_tau, group[curve], curve, pieces[:, 0], start)
+            continue
         split: np.ndarray | slice
         carry: np.ndarray | slice
         if n_split < n_live:  # over the cap: split the most promising pieces, carry the rest
