@@ -33,6 +33,11 @@ class BezierSegment:
     t0: float
     duration: float
     control_points: np.ndarray  # (n + 1, d)
+    #: derivative control points by order, worked out once (control_points are not changed
+    #: once a plan is made)
+    _derivatives: dict[int, np.ndarray] = field(
+        default_factory=dict, init=False, repr=False, compare=False
+    )
 
     @property
     def degree(self) -> int:
@@ -41,10 +46,6 @@ class BezierSegment:
     @property
     def t1(self) -> float:
         return self.t0 + self.duration
-
-    _derivatives: dict[int, np.ndarray] = field(
-        default_factory=dict, init=False, repr=False, compare=False
-    )
 
     def derivative_points(self, order: int) -> np.ndarray:
         """Control points of the ``order``-th time derivative (eq. 21), kept once worked out

@@ -31,3 +31,18 @@ def test_fleet_positions_are_each_trajectorys_positions() -> None:
     assert got.shape == (len(trs), len(t), 3)
     for tr, g in zip(trs, got, strict=True):
         np.testing.assert_allclose(g, tr.position(t), rtol=0, atol=1e-12)
+
+
+def test_one_instant_is_the_vectorized_sampling_at_every_order() -> None:
+    """The receive and setpoint paths' one-instant sampling (Bernstein weights in floats,
+    derivative control points kept per segment) against the vectorized de Casteljau one."""
+    rng = np.random.default_rng(3)
+    tr = _trajectory(rng, "a", [0.0, 1.5, 4.0, 6.0], [6, 4, 7])
+    t = np.concatenate([[-1.0, 0.0, 1.5, 4.0, 6.0, 7.5], rng.uniform(0.0, 6.0, 30)])
+    for order in (0, 1, 2):
+        vec = tr.sample(t, order)
+        for k, ti in enumerate(t):
+            np.testing.assert_allclose(tr.sample(float(ti), order), vec[k], rtol=0, atol=1e-9)
+    seg = tr.segments[1]
+    kept = seg.derivative_points(2)
+    assert seg.derivative_points(2) is kept and not kept.flags.writeable
