@@ -17,7 +17,7 @@ while the process computes, blocks or sleeps. So a busy machine slows a flight d
 of making it stray, and a service that blocks its own loop is still seen to be late.
 
 :func:`stall_free_time` installs it as ``time.monotonic`` (which asyncio's loop reads) for
-one process, and is a no-op where the kernel does not count run-queue waits.
+one process; where the kernel does not count run-queue waits, it takes none out.
 
 The simulator's own work can be taken out too (:meth:`StallFreeClock.exclude`): the mock's
 fleet does it for a physics step that starts behind its schedule, the share of the loop that
@@ -54,9 +54,19 @@ class StallFreeClock:
         thread: threading.Thread | None = None,
         wall: Callable[[], float] = time.monotonic,
         refresh: float = REFRESH,
+        *,
+        count_waits: bool = True,
     ) -> None:
         tid = (thread or threading.main_thread()).native_id
-        self._fd = os.open(f"/proc/self/task/{tid}/schedstat", os.O_RDONLY)
+        self._fd: int | None = None
+        if count_waits:
+            try:
+                self._fd = os.open(f"/proc/self/task/{tid}/schedstat", os.O_RDONLY)
+                self._read_wait()
+            except (OSError, IndexError, ValueError):  # no run-queue statistics here
+                self.close()
+        #: whether run-queue waits are taken out (else only :meth:`exclude`'s work)
+        self.counts_waits = self._fd is not None
         self._wall = wall
         self.refresh = refresh
         self._wait0 = self._read_wait()
@@ -66,6 +76,8 @@ class StallFreeClock:
         self._last = -float("inf")
 
     def _read_wait(self) -> int:
+        if self._fd is None:
+            return 0
         # fields: time on the CPU, time waiting on a run queue (ns), timeslices
         return int(os.pread(self._fd, 64, 0).split()[1])
 
@@ -95,21 +107,19 @@ class StallFreeClock:
         return int(self.monotonic() * 1e9)
 
     def close(self) -> None:
-        os.close(self._fd)
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
 
 
 @contextlib.contextmanager
-def stall_free_time() -> Iterator[StallFreeClock | None]:
+def stall_free_time() -> Iterator[StallFreeClock]:
     """Within the block, ``time.monotonic`` and ``time.monotonic_ns`` of this process are a
-    :class:`StallFreeClock` of the main thread; yields it, or None (and changes nothing) where
-    the kernel keeps no run-queue statistics."""
+    :class:`StallFreeClock` of the main thread; yields it. Where the kernel keeps no run-queue
+    statistics it takes out only the simulator's excluded work (``counts_waits`` False)."""
     wall, wall_ns = time.monotonic, time.monotonic_ns
-    try:
-        clock = StallFreeClock(wall=wall)
-        clock.monotonic()
-    except (OSError, IndexError, ValueError):
-        yield None
-        return
+    clock = StallFreeClock(wall=wall)
+    clock.monotonic()
     time.monotonic, time.monotonic_ns = clock.monotonic, clock.monotonic_ns  # type: ignore[assignment]
     global _installed
     outer, _installed = _installed, clock

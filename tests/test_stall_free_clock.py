@@ -10,7 +10,7 @@ import pytest
 
 from sitl_mock.stall_free_clock import StallFreeClock, stall_free_time
 
-pytestmark = pytest.mark.skipif(
+needs_schedstat = pytest.mark.skipif(
     not os.path.exists(f"/proc/self/task/{threading.main_thread().native_id}/schedstat"),
     reason="the kernel keeps no run-queue statistics here",
 )
@@ -31,6 +31,7 @@ class _Wall:
         return self.t
 
 
+@needs_schedstat
 def test_the_clock_is_the_wall_less_the_wait_and_never_goes_back() -> None:
     wall = _Wall()
     clock = StallFreeClock(wall=wall)
@@ -54,6 +55,7 @@ def test_the_clock_is_the_wall_less_the_wait_and_never_goes_back() -> None:
         clock.close()
 
 
+@needs_schedstat
 def test_the_kernels_count_is_read_at_most_once_per_refresh() -> None:
     """Many reads within ``refresh`` of the wall cost one read of /proc; a wait counted
     meanwhile shows at the first read after it."""
@@ -79,6 +81,7 @@ def test_the_kernels_count_is_read_at_most_once_per_refresh() -> None:
         clock.close()
 
 
+@needs_schedstat
 def test_sleeping_and_computing_both_count_as_time() -> None:
     """Only waiting for a CPU is taken out: a thread that sleeps or computes is on time (a
     service that blocks its own loop is seen to be late)."""
@@ -96,6 +99,7 @@ def test_sleeping_and_computing_both_count_as_time() -> None:
         clock.close()
 
 
+@needs_schedstat
 def test_the_wait_is_the_kernels_run_queue_delay() -> None:
     """A thread kept from a CPU by busy processes accumulates run-queue wait; the clock loses
     exactly that (the busy processes are this test's own, bounded in time)."""
@@ -130,10 +134,10 @@ def test_installed_it_is_the_process_monotonic_and_then_restored() -> None:
 
 
 def test_excluded_work_stops_the_clock_until_the_wall_makes_it_up() -> None:
+    """Also where the kernel counts no run-queue waits (or the clock is told not to)."""
     wall = _Wall()
-    clock = StallFreeClock(wall=wall)
-    base = clock._wait0
-    clock._read_wait = lambda: base  # type: ignore[method-assign]  # never waits for a CPU
+    clock = StallFreeClock(wall=wall, count_waits=False)
+    assert not clock.counts_waits and clock.waited() == 0.0
     try:
         assert clock.monotonic() == 100.0
         wall.t = 100.2
