@@ -315,29 +315,27 @@ class Linearized:
     def __init__(self, f: Callable[[np.ndarray], np.ndarray]) -> None:
         self._f = f
         self._anchor: tuple[float, float, float] | None = None
-        self._value = np.zeros(3)
-        self._jac = np.eye(3)
-        self._rows: tuple[tuple[float, ...], ...] = ()  # value and Jacobian rows, as floats
+        # per output axis: f(a) and its row of J, as floats (numpy on three numbers costs more
+        # than the arithmetic)
+        self._rows: tuple[tuple[float, ...], ...] = ()
 
-    def _reanchor(self, p: np.ndarray) -> None:
+    def _reanchor(self, p: np.ndarray) -> np.ndarray:
         h = self.STEP
         steps = np.vstack([np.zeros(3), h * np.eye(3), -h * np.eye(3)])
         out = self._f(p + steps)
+        jac = ((out[1:4] - out[4:7]) / (2.0 * h)).T
         self._anchor = (float(p[0]), float(p[1]), float(p[2]))
-        self._value = out[0]
-        self._jac = ((out[1:4] - out[4:7]) / (2.0 * h)).T
-        self._rows = tuple(tuple(map(float, r)) for r in np.column_stack([out[0], self._jac]))
+        self._rows = tuple(tuple(map(float, r)) for r in np.column_stack([out[0], jac]))
+        return np.array(out[0], dtype=float)
 
     def __call__(self, p: ArrayLike) -> np.ndarray:
-        # plain floats: a few numpy calls on three numbers cost more than the arithmetic
         x, y, z = (float(c) for c in p)  # type: ignore[union-attr, arg-type]
         a = self._anchor
         if a is not None:
             dx, dy, dz = x - a[0], y - a[1], z - a[2]
             if dx * dx + dy * dy + dz * dz <= self.RADIUS * self.RADIUS:  # False for NaN
                 return np.array([v + j0 * dx + j1 * dy + j2 * dz for v, j0, j1, j2 in self._rows])
-        self._reanchor(np.array((x, y, z)))
-        return self._value.copy()
+        return self._reanchor(np.array((x, y, z)))
 
 
 class DroneMap:

@@ -88,7 +88,7 @@ class Trajectory:
         if t.ndim == 0:
             return self._sample_one(float(t), order)
         out = np.zeros(t.shape + (self.dims,))
-        starts = np.array([s.t0 for s in self.segments])
+        starts = np.array(self._segment_starts())
         idx = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, len(self.segments) - 1)
         for k, seg in enumerate(self.segments):
             mask = idx == k
@@ -101,16 +101,19 @@ class Trajectory:
             out[(t < self.t_start) | (t > self.t_end)] = 0.0
         return out
 
+    def _segment_starts(self) -> list[float]:
+        """Each segment's ``t0``, kept (the receive and setpoint paths ask at every message)."""
+        if len(self._starts) != len(self.segments):
+            self._starts[:] = [s.t0 for s in self.segments]
+        return self._starts
+
     def _sample_one(self, t: float, order: int) -> np.ndarray:
         """:meth:`sample` at one instant (the receive and setpoint paths ask one at a time):
         the segment by bisection, the point as Bernstein weights times control points (eq. 7)."""
         segs = self.segments
         if order and not segs[0].t0 <= t <= segs[-1].t1:
             return np.zeros(self.dims)
-        starts = self._starts
-        if len(starts) != len(segs):
-            starts[:] = [s.t0 for s in segs]
-        k = min(max(bisect.bisect_right(starts, t) - 1, 0), len(segs) - 1)
+        k = min(max(bisect.bisect_right(self._segment_starts(), t) - 1, 0), len(segs) - 1)
         seg = segs[k]
         tau = min(max((t - seg.t0) / seg.duration, 0.0), 1.0)
         cp = seg.derivative_points(order) if order else seg.control_points
