@@ -36,6 +36,25 @@ class SeparationRows:
         val = np.einsum("gd,gkf,gdf->gk", self.direction, self.coef, diff)
         return ((val + slack) / self.norm).ravel()
 
+    def matrix(self, n_drones: int) -> np.ndarray:
+        """Every row over ``[z, slack]``, ``(size, N d nz + 1)``: ``n c_k / |row|`` on drone a's
+        block, its negative on drone b's, ``1 / |row|`` on the slack. Written by broadcasting
+        (a sign per item and drone), without a fancy index per block."""
+        g, k, nz = self.coef.shape
+        d = self.direction.shape[1]
+        inv = 1.0 / self.norm
+        per_point = self.direction[:, None, :, None] * (self.coef * inv[:, :, None])[:, :, None, :]
+        sign = np.zeros((g, n_drones))
+        sign[np.arange(g), self.a] = 1.0
+        pair = np.flatnonzero(self.b >= 0)
+        sign[pair, self.b[pair]] = -1.0
+        n_z = n_drones * d * nz
+        out = np.empty((g * k, n_z + 1))
+        blocks = sign[:, None, :, None] * per_point.reshape(g, k, 1, d * nz)  # (G, K, N, d nz)
+        out[:, :-1] = blocks.reshape(g * k, n_z)
+        out[:, -1] = inv.ravel()
+        return out
+
 
 @dataclass
 class BoundRows:
@@ -61,6 +80,7 @@ class BoundRows:
 
 
 DENSE_BLOCK = 200_000  # entries up to which a block of rows is written out as a matrix
+DENSE_ROWS = 200_000  # entries up to which every candidate row of an iterate is written out
 MATRIX_VALUES = 20_000  # entries up to which row values come from that matrix
 
 
@@ -78,6 +98,7 @@ class BoundBlock:
         self.lower = np.concatenate([b.lower.ravel() for b in bounds] + [np.zeros(0)])
         self.upper = np.concatenate([b.upper.ravel() for b in bounds] + [np.zeros(0)])
         self._matrix: np.ndarray | None = None
+        self._with_slack: np.ndarray | None = None
 
     def matrix(self) -> np.ndarray:
         """Every row over ``z`` (``(size, N d nz)``), written once when first asked for."""
@@ -93,6 +114,16 @@ class BoundBlock:
             self._matrix = out
         return self._matrix
 
+    def matrix_with_slack(self) -> np.ndarray:
+        """:meth:`matrix` over ``[z, slack]`` (a zero slack column) and below it the row
+        ``slack >= 0``, ``(size + 1, N d nz + 1)``; kept with the block."""
+        if self._with_slack is None:
+            out = np.zeros((self.size + 1, math.prod(self.shape) + 1))
+            out[:-1, :-1] = self.matrix()
+            out[-1, -1] = 1.0
+            self._with_slack = out
+        return self._with_slack
+
     def values(self, zz: np.ndarray) -> np.ndarray:
         if self._matrix is not None and self._matrix.size <= MATRIX_VALUES:
             return self._matrix @ zz.ravel()  # one product beats a call per order here
@@ -101,7 +132,12 @@ class BoundBlock:
 
 class RowSet:
     """All candidate rows of an iterate: separation rows, bound rows (geofence, velocity,
-    acceleration; a :class:`BoundBlock`), and ``slack >= 0``."""
+    acceleration; a :class:`BoundBlock`), and ``slack >= 0``.
+
+    When they are few (``written``: at most ``DENSE_ROWS`` entries), every row is written out
+    once as two matrices over ``[z, slack]``: the separation rows, new with each iterate's
+    directions, and the bound rows with the slack row, kept with the block across iterates.
+    Row values are then two matrix products, and a selection of rows two row gathers."""
 
     def __init__(self, sep: SeparationRows, block: BoundBlock):
         self.sep = sep
@@ -111,8 +147,18 @@ class RowSet:
         self.n_cols = math.prod(self.shape) + 1
         self.lower = np.concatenate([sep.rhs.ravel(), block.lower, [0.0]])
         self.upper = np.concatenate([np.full(sep.size, np.inf), block.upper, [np.inf]])
+        self.written = len(self.lower) * self.n_cols <= DENSE_ROWS
+        self._sep_matrix: np.ndarray | None = None
+
+    def _matrices(self) -> tuple[np.ndarray, np.ndarray]:
+        if self._sep_matrix is None:
+            self._sep_matrix = self.sep.matrix(self.shape[0])
+        return self._sep_matrix, self.block.matrix_with_slack()
 
     def values(self, x: np.ndarray) -> np.ndarray:
+        if self.written:
+            sep, rest = self._matrices()
+            return np.concatenate([sep @ x, rest @ x])
         zz = x[:-1].reshape(self.shape)
         return np.concatenate([self.sep.values(zz, x[-1]), self.block.values(zz), x[-1:]])
 
@@ -167,8 +213,14 @@ class RowSet:
         return np.concatenate(rows), np.concatenate(cols), np.concatenate(values)
 
     def dense(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The selected rows as a dense matrix over ``[z, slack]`` with their bounds (the
-        matrix of :meth:`entries`, written block by block: the small fleets' hot path)."""
+        """The selected rows ``idx`` (ascending) as a dense matrix over ``[z, slack]`` with their
+        bounds (the matrix of :meth:`entries`): gathered from the written rows when
+        ``written``, else written block by block."""
+        if self.written:
+            sep, rest = self._matrices()
+            cut = int(np.searchsorted(idx, self.sep.size))
+            out = np.concatenate([sep[idx[:cut]], rest[idx[cut:] - self.sep.size]])
+            return out, self.lower[idx], self.upper[idx]
         n_d, d, nz = self.shape
         out = np.zeros((len(idx), self.n_cols))
         r, g, k, vals = self._separation_values(idx)

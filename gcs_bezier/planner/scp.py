@@ -195,6 +195,23 @@ def _obstacle_points(
     return e[None, :, 0, None] * c0[:, None, :] + e[None, :, 1, None] * c1[:, None, :]
 
 
+@dataclass(frozen=True)
+class _ItemRows:
+    """Of the separation rows of one set of items (``FleetQP._item_rows``): the items they were
+    made for, and per item the drones, ``coef`` (piece matrix @ S), the squared row norms per
+    unit direction, the relative control points of the fixed part and the required clearance."""
+
+    base: np.ndarray
+    piece: np.ndarray
+    duration: float
+    a: np.ndarray  # (G,)
+    b: np.ndarray  # (G,) -1 for an obstacle
+    coef: np.ndarray  # (G, K, nz)
+    coef_sq: np.ndarray  # (G, K): |coef_k|^2, twice for a pair (both drone blocks)
+    rel0: np.ndarray  # (G, K, d)
+    required: np.ndarray  # (G,)
+
+
 class FleetQP:
     """The SCP solver state for one fleet problem: items, directions and the current iterate."""
 
@@ -236,6 +253,7 @@ class FleetQP:
         self._bound_key: tuple | None = None
         self._bound_cache: BoundBlock
         self.sep_ps = _separation_products(p.basis, p.position_lib)  # (P, M, K, nz)
+        self._item_rows_kept: _ItemRows | None = None
 
     # ----------------------------------------------------------------- geometry of an iterate
     def boundary(self, duration: float) -> np.ndarray:
@@ -535,30 +553,48 @@ class FleetQP:
     def _rows(self, duration: float, with_bounds: bool) -> RowSet:
         """All candidate rows for the current items, directions and duration."""
         it = self.items
+        g = self._item_rows(duration)
+        # |row|^2 = sum_d n_d^2 |coef_k|^2 per drone block, twice for a pair
+        n_sq = np.einsum("gd,gd->g", it.direction, it.direction)
+        norm = np.maximum(np.sqrt(g.coef_sq * n_sq[:, None]), 1e-12)
+        const = np.einsum("gkd,gd->gk", g.rel0, it.direction)
+        sep = SeparationRows(
+            g.a, g.b, it.direction, g.coef, norm, (g.required[:, None] - const) / norm
+        )
+        return RowSet(sep, self._bound_block(duration, with_bounds))
+
+    def _item_rows(self, duration: float) -> _ItemRows:
+        """What the separation rows of the current items take from the items alone, not from
+        their directions: kept until the items (pieces) or the duration change, so that an SCP
+        iterate that only turns the directions rebuilds nothing else."""
+        it = self.items
+        kept = self._item_rows_kept
+        if (
+            kept is not None
+            and kept.base is it.item_base
+            and kept.piece is it.item_piece
+            and kept.duration == duration
+        ):
+            return kept
         grp = it.base_group(it.item_base)
         seg = it.base_seg(it.item_base)
         pair = it.group_kind[grp] == 0
         coef = self.sep_ps[it.item_piece, seg]  # (G, K, nz)
-        # |row|^2 = sum_d n_d^2 |coef_k|^2 per drone block, twice for a pair
-        norm = np.sqrt(
-            np.einsum("gkf,gkf->gk", coef, coef)
-            * np.einsum("gd,gd->g", it.direction, it.direction)[:, None]
-            * np.where(pair, 2.0, 1.0)[:, None]
-        )
-        norm = np.maximum(norm, 1e-12)
         rel0 = self.relative_points(
             self._constant_points(duration), duration, grp, seg, it.item_piece
         )
-        const = np.einsum("gkd,gd->gk", rel0, it.direction)
-        sep = SeparationRows(
+        self._item_rows_kept = _ItemRows(
+            it.item_base,
+            it.item_piece,
+            duration,
             it.group_a[grp],
             np.where(pair, it.group_b[grp], -1),
-            it.direction,
             coef,
-            norm,
-            (self._required(grp)[:, None] - const) / norm,
+            np.einsum("gkf,gkf->gk", coef, coef) * np.where(pair, 2.0, 1.0)[:, None],
+            rel0,
+            self._required(grp),
         )
-        return RowSet(sep, self._bound_block(duration, with_bounds))
+        return self._item_rows_kept
 
     def _bound_block(self, duration: float, with_bounds: bool) -> BoundBlock:
         """The bound rows of the current bound pieces at ``duration`` (kept until either
@@ -675,15 +711,12 @@ class FleetQP:
             sel = margins < radius
             sel[-1] = True
             x = None
-            full = None  # small problems: write all candidate rows once, then pick
-            if len(margins) * rowset.n_cols <= 200_000:
-                full = rowset.dense(np.arange(len(margins)))
             for _ in range(8):
                 idx = np.flatnonzero(sel)
-                if full is None:
-                    a_sub, lo, up = rowset.sparse(idx) if sparse else rowset.dense(idx)
+                if sparse and not rowset.written:
+                    a_sub, lo, up = rowset.sparse(idx)
                 else:
-                    a_sub, lo, up = full[0][idx], full[1][idx], full[2][idx]
+                    a_sub, lo, up = rowset.dense(idx)
                 x, status, dt = self._qp_solve(hess, q, a_sub, lo, up, x_cur)
                 self.solver_time += dt
                 self.qp_solves += 1
