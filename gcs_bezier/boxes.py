@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["box_gaps", "close_box_pairs", "count_close_box_pairs", "point_boxes"]
+__all__ = ["box_gaps", "close_box_pairs", "count_close_box_pairs", "pair_indices", "point_boxes"]
 
 # added to the reach, relative to the size of the coordinates: the screen only ever keeps more
 # pairs than the exact box gap would, never fewer, whatever the rounding of the piece points
@@ -21,7 +21,24 @@ SWEEP_FROM = 32  # boxes from which the sort and sweep is used; fewer are tested
 MAX_COUNTED = 1_000_000  # candidate pairs written out at most to count the close ones
 
 
-_PAIRS = [np.triu_indices(n, 1) for n in range(SWEEP_FROM + 1)]  # every pair of n boxes
+KEPT_PAIRS = 64  # up to this many items, pair_indices keeps its arrays
+
+
+def _kept_pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
+    a, b = np.triu_indices(n, 1)
+    a.setflags(write=False)
+    b.setflags(write=False)
+    return a, b
+
+
+_PAIRS = [_kept_pairs(n) for n in range(KEPT_PAIRS + 1)]
+
+
+def pair_indices(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """``numpy.triu_indices(n, 1)``: every pair ``i < j`` of ``n`` items, in that order. Kept
+    (read-only) for up to ``KEPT_PAIRS`` items: building them costs more than many a small
+    plan's arithmetic."""
+    return _PAIRS[n] if n <= KEPT_PAIRS else np.triu_indices(n, 1)
 
 
 def point_boxes(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -69,7 +86,7 @@ def close_box_pairs(lo: np.ndarray, hi: np.ndarray, reach: float) -> tuple[np.nd
         return empty, empty
     reach = reach + SLACK * (1.0 + max(float(hi.max()), -float(lo.min()), 0.0))  # lo <= hi
     if len(lo) <= SWEEP_FROM:  # few boxes: every pair, in order, costs less than the sweep
-        a, b = _PAIRS[len(lo)] if len(lo) < len(_PAIRS) else np.triu_indices(len(lo), 1)
+        a, b = pair_indices(len(lo))
         keep = box_gaps(lo[a], hi[a], lo[b], hi[b]) <= reach
         return a[keep], b[keep]
     axis = min(range(lo.shape[1]), key=lambda k: _sweep_counts(lo[:, k], hi[:, k], reach)[1].sum())

@@ -17,6 +17,7 @@ import numpy as np
 
 from . import bezier
 from . import limits as lim
+from .boxes import pair_indices
 from .errors import GcsBezierError
 
 PLAN_FORMAT_VERSION = 1
@@ -409,7 +410,7 @@ def min_pair_distance(pos: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarr
     dmin = np.full(n_t, np.inf)
     a = np.zeros(n_t, dtype=int)
     b = np.zeros(n_t, dtype=int)
-    ii, jj = np.triu_indices(n_drones, 1)
+    ii, jj = pair_indices(n_drones)
     for s in range(0, len(ii), PAIR_CHUNK):
         ci, cj = ii[s : s + PAIR_CHUNK], jj[s : s + PAIR_CHUNK]
         dist = np.linalg.norm(pos[ci] - pos[cj], axis=-1)  # (P, T)

@@ -89,6 +89,18 @@ def test_pair_index_is_the_triu_order():
     np.testing.assert_array_equal(pair_index(ia, ib, n), np.arange(len(ia)))
 
 
+@pytest.mark.parametrize("n", [0, 1, 2, 5, boxes.KEPT_PAIRS, boxes.KEPT_PAIRS + 1, 100])
+def test_pair_indices_are_triu_indices_and_the_kept_ones_read_only(n):
+    a, b = boxes.pair_indices(n)
+    ta, tb = np.triu_indices(n, 1)
+    np.testing.assert_array_equal(a, ta)
+    np.testing.assert_array_equal(b, tb)
+    if n <= boxes.KEPT_PAIRS:
+        assert boxes.pair_indices(n)[0] is a  # the same arrays every time
+        with pytest.raises(ValueError):
+            a[...] = 0
+
+
 def exhaustive_candidates(qp: FleetQP, cps: np.ndarray) -> np.ndarray:
     """Every base item: the planner before pair screening."""
     it = qp.items

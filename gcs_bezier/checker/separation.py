@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .. import bezier
+from ..boxes import pair_indices
 from .curves import vec
 from .minimum import branch_and_bound
 from .report import CheckReport, PairResult, fmt_point
@@ -72,7 +73,7 @@ def check_drone_pairs(
     """Every drone pair's closest approach against the safety distance; ``xs`` ``(D, I, N + 1,
     d)``: each drone's control points on each interval of ``edges``."""
     n_drones, n_int, n1, dims = xs.shape
-    ii, jj = np.triu_indices(n_drones, 1)
+    ii, jj = pair_indices(n_drones)
     out = []
     for sl in pair_batches(len(ii), n_int):
         bi, bj = ii[sl], jj[sl]

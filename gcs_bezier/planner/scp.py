@@ -24,6 +24,7 @@ the measurements behind this choice).
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from functools import lru_cache
@@ -33,7 +34,7 @@ import daqp
 import numpy as np
 
 from .. import bezier
-from ..boxes import point_boxes
+from ..boxes import pair_indices, point_boxes
 from ..limits import DENSE_COLUMNS
 from .basis import Basis, cost_matrices, cost_value, fit_free_points
 from .directions import (
@@ -136,15 +137,15 @@ class _Items:
     def __init__(self, problem: FleetProblem):
         p = problem
         n_d, n_o = p.n_drones, len(p.obstacle_ids)
-        ia, ib = np.triu_indices(n_d, 1)
+        ia, ib = pair_indices(n_d)
         self.n_pairs = len(ia)
         self.segments = p.basis.segments
         self.pieces = p.position_lib.initial
         pair_a, pair_b, kind = [ia], [ib], [np.zeros(len(ia), dtype=int)]
         if n_o:
-            da, ob = np.meshgrid(np.arange(n_d), np.arange(n_o), indexing="ij")
-            pair_a.append(da.ravel())
-            pair_b.append(ob.ravel())
+            da, ob = np.divmod(np.arange(n_d * n_o), n_o)  # every (drone, obstacle), drone-major
+            pair_a.append(da)
+            pair_b.append(ob)
             kind.append(np.ones(da.size, dtype=int))
         ga, gb, gk = (np.concatenate(v) for v in (pair_a, pair_b, kind))
         self.group_a, self.group_b, self.group_kind = ga, gb, gk
@@ -236,14 +237,9 @@ class FleetQP:
         self.bound_libs = p.bound_libraries()
         self.bound_items = {}
         for order, lib in self.bound_libs.items():
-            d_i, d_a, d_s, d_p = np.meshgrid(
-                np.arange(p.n_drones),
-                np.arange(p.dims),
-                np.arange(p.basis.segments),
-                lib.initial,
-                indexing="ij",
-            )
-            self.bound_items[order] = [a.ravel() for a in (d_i, d_a, d_s, d_p)]
+            shape = (p.n_drones, p.dims, p.basis.segments, len(lib.initial))
+            d_i, d_a, d_s, k = np.unravel_index(np.arange(math.prod(shape)), shape)
+            self.bound_items[order] = [d_i, d_a, d_s, lib.initial[k]]
         products = {o: _bound_products(p.basis, lib, o) for o, lib in self.bound_libs.items()}
         self.bound_pd = {o: v[0] for o, v in products.items()}  # (P, K, n + 1)
         self.bound_ps = {o: v[1] for o, v in products.items()}  # (P, M, K, nz)
@@ -286,12 +282,10 @@ class FleetQP:
         if len(self.p.obstacle_ids):
             if self._obstacle_duration != duration:
                 m = self.p.basis.segments
-                ob, sg = np.meshgrid(
-                    np.arange(len(self.p.obstacle_ids)), np.arange(m), indexing="ij"
+                ob, sg = np.divmod(np.arange(len(self.p.obstacle_ids) * m), m)
+                self._obstacle_cps = _obstacle_points(self.p, ob, sg, duration).reshape(
+                    len(self.p.obstacle_ids), m, -1, self.p.dims
                 )
-                self._obstacle_cps = _obstacle_points(
-                    self.p, ob.ravel(), sg.ravel(), duration
-                ).reshape(len(self.p.obstacle_ids), m, -1, self.p.dims)
                 self._obstacle_duration = duration
             cps = np.concatenate([cps, self._obstacle_cps])
         rel = cps[it.group_a[group], seg] - cps[it.group_body[group], seg]
