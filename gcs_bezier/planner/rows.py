@@ -91,7 +91,16 @@ class BoundBlock:
     the planner keeps the block across iterations: its bounds in one array and, when small,
     its rows written out once as a matrix over ``z`` (the small fleets' hot path)."""
 
-    def __init__(self, bounds: list[BoundRows], n_drones: int, dims: int, nz: int):
+    def __init__(
+        self,
+        bounds: list[BoundRows],
+        n_drones: int,
+        dims: int,
+        nz: int,
+        same_rows: BoundBlock | None = None,
+    ):
+        """``same_rows``: a block with the same rows (bound pieces), at another duration or
+        with other bounds; its written matrices serve this one too."""
         self.bounds = bounds
         self.shape = (n_drones, dims, nz)
         self.size = sum(b.size for b in bounds)
@@ -99,27 +108,31 @@ class BoundBlock:
         self.upper = np.concatenate([b.upper.ravel() for b in bounds] + [np.zeros(0)])
         self._matrix: np.ndarray | None = None
         self._with_slack: np.ndarray | None = None
+        if same_rows is not None:
+            self._matrix, self._with_slack = same_rows._matrix, same_rows._with_slack
 
     def matrix(self) -> np.ndarray:
-        """Every row over ``z`` (``(size, N d nz)``), written once when first asked for."""
+        """Every row over ``z`` (``(size, N d nz)``), written once when first asked for: a view
+        of :meth:`matrix_with_slack`."""
         if self._matrix is None:
-            n_d, d, nz = self.shape
-            out = np.zeros((self.size, n_d * d * nz))
-            offset = 0
-            for b in self.bounds:
-                g = np.repeat(np.arange(len(b.drone)), b.coef.shape[1])
-                cols = ((b.drone[g] * d + b.axis[g]) * nz)[:, None] + np.arange(nz)
-                out[offset + np.arange(b.size)[:, None], cols] = b.coef.reshape(-1, nz)
-                offset += b.size
-            self._matrix = out
+            self._matrix = self.matrix_with_slack()[:-1, :-1]
         return self._matrix
 
     def matrix_with_slack(self) -> np.ndarray:
-        """:meth:`matrix` over ``[z, slack]`` (a zero slack column) and below it the row
-        ``slack >= 0``, ``(size + 1, N d nz + 1)``; kept with the block."""
+        """Every row over ``[z, slack]`` (a zero slack column) and below them the row
+        ``slack >= 0``, ``(size + 1, N d nz + 1)``; written once, in place (a fresh array of
+        this size costs its page faults once more on every copy)."""
         if self._with_slack is None:
-            out = np.zeros((self.size + 1, math.prod(self.shape) + 1))
-            out[:-1, :-1] = self.matrix()
+            n_d, d, nz = self.shape
+            n_cols = n_d * d * nz + 1
+            out = np.zeros((self.size + 1, n_cols))
+            flat = out.reshape(-1)  # a view: out is contiguous
+            offset = 0
+            for b in self.bounds:
+                row = offset + np.arange(b.size)
+                start = row * n_cols + np.repeat(b.drone * d + b.axis, b.coef.shape[1]) * nz
+                flat[start[:, None] + np.arange(nz)] = b.coef.reshape(-1, nz)
+                offset += b.size
             out[-1, -1] = 1.0
             self._with_slack = out
         return self._with_slack

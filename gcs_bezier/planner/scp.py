@@ -248,6 +248,7 @@ class FleetQP:
         self._bound_version = 0  # counts changes of bound_items (the bound block's key)
         self._bound_key: tuple | None = None
         self._bound_cache: BoundBlock
+        self._bound_rows_kept: tuple[int, list] = (-1, [])  # (_bound_version, _bound_rows())
         self.sep_ps = _separation_products(p.basis, p.position_lib)  # (P, M, K, nz)
         self._item_rows_kept: _ItemRows | None = None
 
@@ -600,21 +601,35 @@ class FleetQP:
         bounds = []
         b_h = self.boundary(duration)
         active = self.bound_orders(with_bounds)
-        for order in self.bound_libs:
-            di, da, ds, dp = self.bound_items[order]
-            mat = self.bound_ps[order][dp, ds]
-            bnorm = np.maximum(np.linalg.norm(mat, axis=2), 1e-12)
+        same_rows = self._bound_key is not None and self._bound_key[2] == self._bound_version
+        for order, (unit, bnorm, pf) in zip(self.bound_libs, self._bound_rows(), strict=True):
+            di, da, _, _ = self.bound_items[order]
             if order in active:
-                const = np.einsum("gkf,gf->gk", self.bound_pf[order][dp, ds], b_h[di, da])
+                const = np.einsum("gkf,gf->gk", pf, b_h[di, da])
                 lo_b, up_b = self.bound_box(order, duration, di, da, planned=True)
                 lo, up = (lo_b[:, None] - const) / bnorm, (up_b[:, None] - const) / bnorm
             else:
                 lo = np.full(bnorm.shape, -INF)
                 up = np.full(bnorm.shape, INF)
-            bounds.append(BoundRows(di, da, mat / bnorm[:, :, None], lo, up, order))
+            bounds.append(BoundRows(di, da, unit, lo, up, order))
+        written = self._bound_cache if same_rows else None
         self._bound_key = key
-        self._bound_cache = BoundBlock(bounds, p.n_drones, p.dims, self.n_z)
+        self._bound_cache = BoundBlock(bounds, p.n_drones, p.dims, self.n_z, written)
         return self._bound_cache
+
+    def _bound_rows(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """Per bounded order, of its current pieces: the unit rows over their drone axis block,
+        the rows' norms and their fixed part's coefficients on ``b_h`` (eq. 21 on eq. 12). They
+        do not depend on the duration (only the bounds do): kept until a piece is refined."""
+        if self._bound_rows_kept[0] != self._bound_version:
+            rows = []
+            for order in self.bound_libs:
+                _, _, ds, dp = self.bound_items[order]
+                mat = self.bound_ps[order][dp, ds]
+                bnorm = np.maximum(np.linalg.norm(mat, axis=2), 1e-12)
+                rows.append((mat / bnorm[:, :, None], bnorm, self.bound_pf[order][dp, ds]))
+            self._bound_rows_kept = (self._bound_version, rows)
+        return self._bound_rows_kept[1]
 
     def backend(self) -> str:
         """The QP solver of this fleet: ``auto`` is DAQP up to ``DENSE_LIMIT`` columns, PIQP
