@@ -49,6 +49,7 @@ from ..planar import lift_planar
 from ..streaming import MAX_RATE_HZ, SetpointStream
 from . import fleet_ops, preflight
 from .agent import DroneAgent
+from .blas import one_blas_thread
 from .config import (
     DroneSummary,
     FlightConfig,
@@ -213,7 +214,8 @@ class FlightService:
         outcome, reason = Outcome.OK, ""
         flight_time = None
         try:
-            with frozen_heap():  # the imports' and the caller's objects
+            # frozen: the imports' and the caller's objects; BLAS: the cores are the stream's too
+            with frozen_heap(), one_blas_thread():
                 await self._prepare()
                 if ctx.config.dry_run:
                     ctx.say("dry run: nothing armed")

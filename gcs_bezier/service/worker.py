@@ -7,9 +7,10 @@ lead it was given is then a guess). Run here, in its own process, it takes a cor
 
 The process is forked from a fork server that has the planner imported once per service
 process (``forkserver``; ``spawn`` where there is none), so a flight's worker is ready in
-milliseconds. Until it is ready the same calls run in a thread, as before: slower to the
-stream, never lost. A job whose process dies is not run again here (what killed the process
-would kill the service): it raises :class:`WorkerDied`, and a new process is started.
+milliseconds, and runs its linear algebra on one thread (``blas.py``). Until it is ready the
+same calls run in a thread, as before: slower to the stream, never lost. A job whose process
+dies is not run again here (what killed the process would kill the service): it raises
+:class:`WorkerDied`, and a new process is started.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from concurrent.futures.process import BrokenProcessPool
 from typing import Any, TypeVar
 
 from ..errors import GcsBezierError
+from .blas import limit_blas_threads
 
 __all__ = ["PlanningWorker", "WorkerDied"]
 
@@ -94,7 +96,9 @@ class PlanningWorker:
         if self._pool is not None or self.broken:
             return
         try:
-            self._pool = ProcessPoolExecutor(max_workers=1, mp_context=_context())
+            self._pool = ProcessPoolExecutor(
+                max_workers=1, mp_context=_context(), initializer=limit_blas_threads
+            )
         except (OSError, RuntimeError) as exc:  # no processes here: plan in threads
             log.warning("planning worker not started (%s): planning in a thread", exc)
             self._pool, self.broken = None, True
