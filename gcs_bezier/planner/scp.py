@@ -711,31 +711,7 @@ class FleetQP:
             iterations += 1
             self.iterations += 1
             rowset = self._rows(duration, with_bounds)
-            x_cur = np.concatenate([self.z, [0.0]])
-            margins = rowset.margins(x_cur)
-            n_sep = rowset.sep.size
-            if n_sep and margins[:n_sep].min() < 0:  # start the slack where the iterate is
-                x_cur[-1] = -margins[:n_sep].min() * rowset.sep.norm.max()
-                margins = rowset.margins(x_cur)
-            sel = margins < radius
-            sel[-1] = True
-            x = None
-            for _ in range(8):
-                idx = np.flatnonzero(sel)
-                if sparse and not rowset.written:
-                    a_sub, lo, up = rowset.sparse(idx)
-                else:
-                    a_sub, lo, up = rowset.dense(idx)
-                x, status, dt = self._qp_solve(hess, q, a_sub, lo, up, x_cur)
-                self.solver_time += dt
-                self.qp_solves += 1
-                if x is None:
-                    break
-                viol = (rowset.margins(x) < -1e-7) & ~sel
-                if not viol.any():
-                    break
-                sel |= viol
-            rows_used = int(sel.sum())
+            x, status, rows_used = self._solve_near_rows(rowset, hess, q, sparse, radius)
             if x is None and self._refine_all():
                 continue  # coarse adaptive pieces were too conservative: retry on the finest
             if x is None:
@@ -758,6 +734,39 @@ class FleetQP:
         return Iterate(
             duration, cps, cost, max_slack, iterations, conv, status, self.solver_time, rows_used
         )
+
+    def _solve_near_rows(
+        self, rowset: RowSet, hess: Any, q: np.ndarray, sparse: bool, radius: float
+    ) -> tuple[np.ndarray | None, str, int]:
+        """One SCP iterate's QP over ``[z, slack]``: the rows within ``radius`` of the current
+        iterate (the slack started where the iterate is), then also those its solution
+        violates, solved again, up to eight solves. Returns the solution (None: no solution),
+        the solver's status and the rows the last solve carried."""
+        x_cur = np.concatenate([self.z, [0.0]])
+        margins = rowset.margins(x_cur)
+        n_sep = rowset.sep.size
+        if n_sep and margins[:n_sep].min() < 0:
+            x_cur[-1] = -margins[:n_sep].min() * rowset.sep.norm.max()
+            margins = rowset.margins(x_cur)
+        sel = margins < radius
+        sel[-1] = True
+        x, status = None, "unsolved"
+        for _ in range(8):
+            idx = np.flatnonzero(sel)
+            if sparse and not rowset.written:
+                a_sub, lo, up = rowset.sparse(idx)
+            else:
+                a_sub, lo, up = rowset.dense(idx)
+            x, status, dt = self._qp_solve(hess, q, a_sub, lo, up, x_cur)
+            self.solver_time += dt
+            self.qp_solves += 1
+            if x is None:
+                break
+            viol = (rowset.margins(x) < -1e-7) & ~sel
+            if not viol.any():
+                break
+            sel |= viol
+        return x, status, int(sel.sum())
 
     def state(self) -> tuple:
         """The iterate and its separation items, to go back to after a failed attempt."""
