@@ -195,7 +195,7 @@ def test_sparse_rows_and_cost_are_the_dense_ones():
             np.testing.assert_array_equal(getattr(a, attr), getattr(b, attr))
     h_dense, q_dense = qp._qp_cost(duration, 3.0)
     h_sparse, q_sparse = qp._qp_cost(duration, 3.0, sparse=True)
-    np.testing.assert_array_equal(h_sparse.toarray(), h_dense)
+    np.testing.assert_array_equal(h_sparse.toarray(), np.triu(h_dense))  # the upper triangle
     np.testing.assert_array_equal(q_sparse, q_dense)
 
 

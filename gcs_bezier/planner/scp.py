@@ -643,14 +643,18 @@ class FleetQP:
     ) -> tuple[Any, np.ndarray]:
         """``(P, q)`` over ``[z, slack]``: eq. (26) scaled, plus an exact l1/linf penalty on the
         single slack shared by all separation rows. ``P`` is block diagonal, one block per drone
-        axis: a dense array, or with ``sparse`` a CSC matrix (never written out densely)."""
+        axis: a dense array, or with ``sparse`` its upper triangle, what the sparse solvers take,
+        as a CSC matrix (never written out densely; made once per solve, not per QP)."""
         p = self.p
         nd = p.n_drones * p.dims
         blk = 2.0 * self.p_blk / scale
         if sparse:
             import scipy.sparse as sp  # the sparse solvers of large fleets import it anyway
 
-            hess = _canonical_csc(sp.block_diag([sp.kron(sp.eye(nd), blk), [[1e-6]]], format="csc"))
+            upper = np.triu(blk)
+            hess = _canonical_csc(
+                sp.block_diag([sp.kron(sp.eye(nd), upper), [[1e-6]]], format="csc")
+            )
         else:
             hess = np.zeros((self.n_cols + 1, self.n_cols + 1))
             for k in range(nd):
@@ -901,6 +905,14 @@ def _canonical_csc(mat):
     return out
 
 
+def _upper(hess):
+    """The sparse solvers' Hessian: ``hess`` as given when sparse (``FleetQP._qp_cost`` makes
+    its upper triangle), else the dense matrix's upper triangle, as canonical CSC."""
+    import scipy.sparse as sp
+
+    return hess if sp.issparse(hess) else _canonical_csc(np.triu(hess))
+
+
 def _solve_daqp(hess, q, a_mat, lower, upper, x0):
     bu = np.where(np.isfinite(upper), upper, 1e30)
     bl = np.where(np.isfinite(lower), lower, -1e30)
@@ -920,12 +932,10 @@ def _solve_piqp(hess, q, a_mat, lower, upper, x0):
     # imported when a large fleet needs them: with scipy.sparse they are half of a small
     # mission's planning process (its start-up)
     import piqp
-    import scipy.sparse as sp
 
     solver = piqp.SparseSolver()
     solver.settings.verbose = False
-    hess = sp.triu(hess) if sp.issparse(hess) else np.triu(hess)
-    solver.setup(_canonical_csc(hess), q, None, None, _canonical_csc(a_mat), lower, upper)
+    solver.setup(_upper(hess), q, None, None, _canonical_csc(a_mat), lower, upper)
     status = solver.solve()
     if status == piqp.PIQP_SOLVED:
         return np.asarray(solver.result.x), "solved"
@@ -934,11 +944,10 @@ def _solve_piqp(hess, q, a_mat, lower, upper, x0):
 
 def _solve_osqp(hess, q, a_mat, lower, upper, x0):
     import osqp  # only when asked for (solver="osqp"): it imports scipy.sparse and jinja2
-    import scipy.sparse as sp
 
     solver = osqp.OSQP()
     solver.setup(
-        _canonical_csc(sp.triu(sp.csc_matrix(hess))),
+        _upper(hess),
         q,
         _canonical_csc(a_mat),
         lower,
