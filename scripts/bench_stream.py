@@ -24,12 +24,17 @@ which shares the stream's interpreter. The ticks' lateness shows what each costs
     python scripts/bench_stream.py --vehicles 10 --duration 5
     python scripts/bench_stream.py --vehicles 10 --replan swap50
     python scripts/bench_stream.py --replan swap50 --planner thread
+    python scripts/bench_stream.py --replan swap50 --mock-nice 10
+
+``--mock-nice N`` runs the mock at niceness N: real vehicles fly on computers of their own, and
+here the mock's 50 vehicles take a core's share from the ground's processes.
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
+import os
 import shlex
 import subprocess
 import sys
@@ -171,6 +176,13 @@ def main() -> int:
         default="process",
         help="where --replan plans: the service's worker process, or a thread (as before)",
     )
+    ap.add_argument(
+        "--mock-nice",
+        type=int,
+        default=0,
+        metavar="N",
+        help="run the mock at this niceness (as if the vehicles had computers of their own)",
+    )
     args = ap.parse_args()
     n = args.vehicles
     base = free_port_block(n)
@@ -180,7 +192,12 @@ def main() -> int:
         "--duration", str(args.duration + args.warmup + 40.0),
     ]  # fmt: skip
     mock = subprocess.Popen(
-        mock_cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
+        mock_cmd,
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=(lambda: os.nice(args.mock_nice)) if args.mock_nice else None,
     )
     try:
         job = _replan_job(args.replan) if args.replan else None
