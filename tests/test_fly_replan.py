@@ -85,6 +85,7 @@ def test_an_obstacle_that_appears_is_replanned_for_in_flight(tmp_path: Path) -> 
                 assert math.dist((row.north, row.east, row.down), dr.goal.position) < 0.5
         logged = [x for x in read_log(tmp_path / "flight.jsonl") if x["kind"] == "replan"]
         assert [x.get("kept", False) for x in logged] == [True, False]  # far kept, balloon not
+        assert logged[0]["planner"] in ("process", "thread")  # where the check ran, said too
         replans = logged[1:]
         assert replans[0]["ok"]
         assert replans[0]["planner"] == "process"  # off the stream's interpreter

@@ -256,7 +256,14 @@ class Replanner:
         if kept:
             ms = 1000 * self.check_duration
             ctx.log.write(
-                "replan", None, appeared=names, t_switch=t_switch, ok=True, kept=True, ms=ms
+                "replan",
+                None,
+                appeared=names,
+                t_switch=t_switch,
+                ok=True,
+                kept=True,
+                ms=ms,
+                planner=self.worker.last_where,  # where the check ran, as for a replan
             )
             ctx.say(
                 f"{head}: the plan flown stays certified (checked in {ms:.0f} ms), not replanned"
