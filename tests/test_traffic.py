@@ -190,3 +190,39 @@ def test_a_report_without_altitude_is_a_column() -> None:
     (ob,) = tr.step(1.0) if tr.report(r) is None else []
     assert ob.type == "cylinder" and ob.velocity == (0.0, 1.0, 0.0)
     assert math.isclose(ob.center[1], 3.0, abs_tol=1e-3) and ob.radius == 10.0
+
+
+def test_the_least_delayed_copy_of_a_report_is_taken() -> None:
+    """The drones relay the same traffic, some copies late: a copy that waited 0.2 wall s (0.4
+    sim s at 2x, 0.8 m behind at 2 m/s) moves neither the obstacle handed on nor hands it on
+    again, while an on-time copy is among the reports; a real change of track still does."""
+    clock = _Clock()
+    handed: list[list[Obstacle]] = []
+    tr = TrafficTracker(
+        FleetFrame(*ORIGIN), lambda: clock.mission, handed.append, lambda s: None,
+        adsb_radius=5.0, speed_factor=2.0, interval=0.3, stale=5.0,
+    )  # fmt: skip
+    clock.mission = 1.0
+    # measured at mission time 1.0 (east 2 m): one copy on time, one 0.2 wall s late (read at
+    # wall 100.2 as if measured then, at mission time 1.4)
+    tr.report(_report(2.0, wall=100.0))
+    tr.report(_report(2.0, wall=100.2))
+    clock.mission = 1.4
+    (ob,) = tr.step(100.2)
+    assert np.allclose(ob.center_at(1.0), (0.0, 2.0, -5.0), atol=1e-3)  # the on-time copy's
+    # the next measurement, at 2.0 (east 4 m), on time and 0.2 s late: nothing to hand on
+    clock.mission = 2.0
+    tr.report(_report(4.0, wall=100.5))
+    tr.report(_report(4.0, wall=100.7))
+    clock.mission = 2.4
+    assert tr.step(100.7) == [] and len(handed) == 1
+    # the late copy alone would have been handed on: 0.8 m off the prediction (0.5 m threshold)
+    late = tr.intruders["adsb:000001"].latest
+    assert tr.drift(tr.intruders["adsb:000001"], 2.4, 100.7, late) > drift_threshold(5.0)
+    # a real change: every copy 1.5 m further east than predicted
+    clock.mission = 3.0
+    tr.report(_report(7.5, wall=101.0))
+    tr.report(_report(7.5, wall=101.05))
+    clock.mission = 3.1
+    (moved,) = tr.step(101.05)
+    assert np.allclose(moved.center_at(3.0), (0.0, 7.5, -5.0), atol=1e-3)

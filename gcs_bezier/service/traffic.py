@@ -8,10 +8,17 @@ the fleet frame, moving at its reported velocity, handed to the replanner
   2 m); an ADS-B report without a valid altitude is a vertical cylinder of that radius.
 * centre moved back to mission time 0 from the instant it was measured (arrival minus the
   report's age), ``appear_at`` the mission time it is handed on.
+* the least delayed of the recent reports: a report's measured instant is its arrival minus
+  its age, and a report that waited (in a socket, or for a busy ground station) seems measured
+  later than it was, so its intruder seems behind where it was: at 2 m/s, 0.3 m for 0.1 s of
+  sim time. Of the reports of the last :data:`WINDOW` wall seconds at the latest report's
+  velocity (the drones relay the same traffic: several copies a second), the one whose track
+  is furthest along that velocity is taken; it is also the one least off the obstacle handed
+  on, so that waiting alone hands nothing on again.
 * debounced: an intruder is handed on when it is new, or when its position predicted from the
-  obstacle handed on last is more than ``drift`` off the report (:func:`drift_threshold`); at
+  obstacle handed on last is more than ``drift`` off that report (:func:`drift_threshold`); at
   most once every :data:`HAND_ON_INTERVAL` wall seconds for all intruders together (each hand-on
-  costs a check or a replan of the fleet), the latest report of each kept meanwhile.
+  costs a check or a replan of the fleet), the recent reports of each kept meanwhile.
 * an intruder not heard for :data:`STALE` seconds is said to be stale, once; its obstacle
   stays in the mission, moving on at its last velocity (the replanner takes no removals).
 * reports more than :data:`MAX_RANGE` m from the mission origin are ignored, and at most
@@ -23,8 +30,9 @@ from __future__ import annotations
 import asyncio
 import math
 import time
+from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -50,6 +58,8 @@ MAX_INTRUDERS = 16
 TICK = 0.05  # wall s between looks at the reports
 MIN_DRIFT = 0.25  # m
 DRIFT_FRACTION = 0.1  # of the radius
+WINDOW = 0.5  # wall s of reports the least delayed is taken from
+SAME_VELOCITY = 0.5  # m/s: reports this close to the latest's velocity are of its track
 
 
 def drift_threshold(radius: float) -> float:
@@ -63,6 +73,7 @@ def drift_threshold(radius: float) -> float:
 class _Intruder:
     key: str
     latest: TrafficReport
+    recent: deque[TrafficReport] = field(default_factory=lambda: deque(maxlen=64))
     pending: bool = True  # a report not looked at yet
     handed: Obstacle | None = None
     stale: bool = False
@@ -119,7 +130,9 @@ class TrafficTracker:
                     self.say(f"traffic: more than {MAX_INTRUDERS} intruders: {r.key} ignored")
                 return
             self.intruders[r.key] = _Intruder(r.key, r)
+            self.intruders[r.key].recent.append(r)
             return
+        it.recent.append(r)
         if r.received - r.age / self.speed_factor < it.latest.received - it.latest.age / (
             self.speed_factor
         ):
@@ -158,10 +171,34 @@ class TrafficTracker:
             }
         )
 
-    def drift(self, it: _Intruder, now: float, wall: float) -> float:
-        """How far the latest report is from where the obstacle handed on says it is then."""
+    def least_delayed(self, it: _Intruder, now: float, wall: float) -> TrafficReport:
+        """Of the reports of the last :data:`WINDOW` wall seconds at the latest's velocity, the
+        one whose track (its position moved back to mission time 0) is furthest along that
+        velocity: the one that waited least (module docstring); the latest when standing
+        still."""
+        v = np.asarray(it.latest.velocity, dtype=float)
+        speed = float(np.linalg.norm(v))
+        if speed < 1e-6:
+            return it.latest
+        best, ahead = it.latest, -math.inf
+        for r in it.recent:
+            if wall - r.received > WINDOW:
+                continue
+            if float(np.linalg.norm(np.subtract(r.velocity, v))) > SAME_VELOCITY:
+                continue
+            p, t = self.measured(r, now, wall)
+            along = float((p - v * t) @ v) / speed
+            if along > ahead:
+                best, ahead = r, along
+        return best
+
+    def drift(
+        self, it: _Intruder, now: float, wall: float, r: TrafficReport | None = None
+    ) -> float:
+        """How far report ``r`` (default the latest) is from where the obstacle handed on says
+        it is then."""
         assert it.handed is not None
-        p, t = self.measured(it.latest, now, wall)
+        p, t = self.measured(it.latest if r is None else r, now, wall)
         d = p - it.handed.center_at(t)
         if it.handed.type == "cylinder":
             d = d[:2]
@@ -180,12 +217,12 @@ class TrafficTracker:
             if not it.pending:
                 continue
             it.pending = False
-            r = it.latest
+            r = self.least_delayed(it, now, wall)
             p, _ = self.measured(r, now, wall)
             if float(np.linalg.norm(p[:2])) > MAX_RANGE:
                 self.ignored += 1
                 continue
-            if it.handed is not None and self.drift(it, now, wall) <= drift_threshold(
+            if it.handed is not None and self.drift(it, now, wall, r) <= drift_threshold(
                 it.handed.radius
             ):
                 continue
