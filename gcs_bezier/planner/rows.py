@@ -120,8 +120,8 @@ class BoundBlock:
 
     def matrix_with_slack(self) -> np.ndarray:
         """Every row over ``[z, slack]`` (a zero slack column) and below them the row
-        ``slack >= 0``, ``(size + 1, N d nz + 1)``; written once, in place (a fresh array of
-        this size costs its page faults once more on every copy)."""
+        ``slack >= 0``, ``(size + 1, N d nz + 1)``; written once, in place (copied there from a
+        matrix over ``z``, it cost example 2 ten times the write itself)."""
         if self._with_slack is None:
             n_d, d, nz = self.shape
             n_cols = n_d * d * nz + 1

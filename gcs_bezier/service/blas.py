@@ -3,10 +3,10 @@
 numpy's BLAS (OpenBLAS in its wheels) runs a large enough matrix product on a thread per core,
 and its threads spin while they wait for the next one. In a flight the planner shares the
 machine with the setpoint stream and the receive path: those threads take the cores they need.
-Measured on a 2-core machine (``scripts/bench_stream.py --replan swap50``, docs/benchmarks.md):
-with BLAS's own threads the planning worker replanned swap50 155 times in 20 s and the stream
-missed 10-15 of 1000 ticks; with one thread, 271 times and 4-7 ticks. A plan of swap50 on its
-own took the same wall time either way, at twice the CPU with the threads.
+Measured on a 2-core machine (``scripts/bench_stream.py --replan swap50``, three runs each way,
+docs/benchmarks.md): with BLAS's own threads the planning worker replanned swap50 141-183 times
+in 20 s, with one thread 221-278 times. A plan of swap50 on its own took 8-12% less wall time
+with the threads, at twice the CPU.
 
 :func:`one_blas_thread` holds the limit for the service's process while it flies (restored on
 leaving, for a caller that embeds the service); :func:`limit_blas_threads` sets it for good in

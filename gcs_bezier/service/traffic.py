@@ -175,22 +175,30 @@ class TrafficTracker:
         """Of the reports of the last :data:`WINDOW` wall seconds at the latest's velocity, the
         one whose track (its position moved back to mission time 0) is furthest along that
         velocity: the one that waited least (module docstring); the latest when standing
-        still."""
+        still. Their positions are converted in one call: a conversion per report per step
+        would cost the event loop milliseconds a second with many drones relaying."""
         v = np.asarray(it.latest.velocity, dtype=float)
         speed = float(np.linalg.norm(v))
         if speed < 1e-6:
             return it.latest
-        best, ahead = it.latest, -math.inf
-        for r in it.recent:
-            if wall - r.received > WINDOW:
-                continue
-            if float(np.linalg.norm(np.subtract(r.velocity, v))) > SAME_VELOCITY:
-                continue
-            p, t = self.measured(r, now, wall)
-            along = float((p - v * t) @ v) / speed
-            if along > ahead:
-                best, ahead = r, along
-        return best
+        latest_v = it.latest.velocity
+        cands = [
+            r
+            for r in it.recent
+            if wall - r.received <= WINDOW and math.dist(r.velocity, latest_v) <= SAME_VELOCITY
+        ]
+        if len(cands) < 2:
+            return cands[0] if cands else it.latest
+        origin_alt = self.frame.origin.alt
+        p = self.frame.to_ned(
+            np.array([r.lat for r in cands]),
+            np.array([r.lon for r in cands]),
+            np.array([r.alt if r.alt is not None else origin_alt for r in cands]),
+        )
+        received = np.array([r.received for r in cands])
+        age = np.array([r.age for r in cands])
+        t = now - (wall - received) * self.speed_factor - age  # as measured() has it
+        return cands[int(np.argmax((p - t[:, None] * v) @ v))]
 
     def drift(
         self, it: _Intruder, now: float, wall: float, r: TrafficReport | None = None
